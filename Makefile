@@ -1,0 +1,32 @@
+# Two entry points for a fresh machine: `make demo` and `make test`. Both set everything up first.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+PACKAGES := -e shared -e services/actor[bullet] -e services/learner -e services/api -e services/launcher
+STAMP := $(VENV)/.steady-installed
+SOURCES := shared/pyproject.toml services/actor/pyproject.toml services/learner/pyproject.toml \
+           services/api/pyproject.toml services/launcher/pyproject.toml requirements-dev.txt
+
+.PHONY: setup demo test lint bench
+
+setup: $(STAMP)
+
+# torch first, pinned: that takes the CPU build on this disk instead of a multi-GB CUDA build.
+$(STAMP): $(SOURCES)
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet $(PACKAGES) -r requirements-dev.txt
+	touch $(STAMP)
+
+# A short real training run: one learner and two actors on Pendulum-v1 over an embedded Zenoh peer.
+demo: setup
+	$(BIN)/steady-local --env Pendulum-v1 --actors 2 --total-timesteps 4000 --control-hz 0
+
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+
+test: lint
+	$(BIN)/pytest
