@@ -1,0 +1,176 @@
+"""Export the actor of a stable-baselines3 SAC (gSDE) model for the actors' numpy policy.
+
+:func:`export_actor` reads ``model.actor`` and returns the float32 arrays and the
+:class:`~steady_shared.policy.PolicyConfig` that :meth:`SACActorPolicy.from_arrays
+<steady_shared.policy.SACActorPolicy.from_arrays>` loads; :func:`action_bounds` gives the env-unit
+bounds the numpy policy rescales to.  Only the setups the numpy policy reproduces exactly are
+accepted; anything else raises ValueError with the reason.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.torch_layers import FlattenExtractor
+from steady_shared.policy import PolicyConfig
+from torch import nn
+
+__all__ = ["action_bounds", "activation_name", "export_actor"]
+
+
+def activation_name(module: nn.Module) -> str:
+    """Name (as in :data:`steady_shared.policy.SUPPORTED_ACTIVATIONS`) of a torch activation module.
+
+    Only the exact classes with the parameters the numpy policy implements are accepted:
+    ``ReLU``, ``Tanh``, ``ELU(alpha=1)``, ``LeakyReLU(negative_slope=0.01)``, ``SiLU`` and
+    ``GELU(approximate="none")``.  Subclasses are refused because they may override ``forward``.
+    """
+    if type(module) is nn.ReLU:
+        return "relu"
+    if type(module) is nn.Tanh:
+        return "tanh"
+    if type(module) is nn.SiLU:
+        return "silu"
+    if type(module) is nn.ELU:
+        if float(module.alpha) != 1.0:
+            raise ValueError(
+                f"ELU with alpha={module.alpha} is not supported by the numpy policy (only alpha=1)."
+            )
+        return "elu"
+    if type(module) is nn.LeakyReLU:
+        if float(module.negative_slope) != 0.01:
+            raise ValueError(
+                f"LeakyReLU with negative_slope={module.negative_slope} is not supported "
+                "by the numpy policy (only 0.01)."
+            )
+        return "leaky_relu"
+    if type(module) is nn.GELU:
+        if module.approximate != "none":
+            raise ValueError(
+                "GELU(approximate='tanh') is not supported by the numpy policy (only the erf form)."
+            )
+        return "gelu"
+    raise ValueError(
+        f"activation {type(module).__name__} is not supported by the numpy policy; "
+        "use ReLU, Tanh, ELU, LeakyReLU, SiLU or GELU."
+    )
+
+
+def _array(t: torch.Tensor) -> np.ndarray:
+    arr: np.ndarray = t.detach().cpu().to(torch.float32).numpy().copy()
+    return arr
+
+
+def export_actor(model: SAC) -> tuple[dict[str, np.ndarray], PolicyConfig]:
+    """Copy ``model.actor`` into numpy arrays plus the config describing its structure.
+
+    Array names: ``latent.{i}.weight`` / ``latent.{i}.bias`` for hidden layer ``i`` of
+    ``latent_pi`` (torch layout ``[out, in]``), ``mu.weight``, ``mu.bias`` and ``log_std``.  All are
+    fresh float32 copies, safe to ship while training goes on.
+
+    Raises ValueError when the model is not a gSDE SAC the numpy policy can reproduce: not a SAC,
+    ``use_sde=False``, observations that are not a 1-D Box (images, dicts, discrete), a features
+    extractor other than ``FlattenExtractor``, an unsupported or mixed activation, linear layers
+    without bias, or extra modules in ``latent_pi`` / ``mu``.
+    """
+    if not isinstance(model, SAC):
+        raise ValueError(f"export_actor expects a stable_baselines3 SAC model, got {type(model).__name__}.")
+    actor = model.actor
+    if not actor.use_sde:
+        raise ValueError(
+            "export_actor needs a SAC trained with use_sde=True; this model uses unstructured noise."
+        )
+    obs_space = model.observation_space
+    if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
+        raise ValueError(
+            "the numpy policy needs a 1-D Box observation space (no images, dicts or discrete), "
+            f"got {obs_space}."
+        )
+    if type(actor.features_extractor) is not FlattenExtractor:
+        raise ValueError(
+            f"the numpy policy only supports FlattenExtractor, got {type(actor.features_extractor).__name__}."
+        )
+    if not isinstance(model.action_space, spaces.Box) or len(model.action_space.shape) != 1:
+        raise ValueError(f"the numpy policy needs a 1-D Box action space, got {model.action_space}.")
+
+    arrays: dict[str, np.ndarray] = {}
+    modules = list(actor.latent_pi)
+    if len(modules) % 2:
+        raise ValueError(
+            "latent_pi must alternate Linear and activation modules (found an odd module count)."
+        )
+    names: set[str] = set()
+    net_arch: list[int] = []
+    for i in range(0, len(modules), 2):
+        linear, act = modules[i], modules[i + 1]
+        if type(linear) is not nn.Linear or linear.bias is None:
+            raise ValueError(f"latent_pi[{i}] must be an nn.Linear with bias, got {linear}.")
+        names.add(activation_name(act))
+        layer = i // 2
+        arrays[f"latent.{layer}.weight"] = _array(linear.weight)
+        arrays[f"latent.{layer}.bias"] = _array(linear.bias)
+        net_arch.append(int(linear.out_features))
+    if len(names) > 1:
+        raise ValueError(f"latent_pi mixes activations {sorted(names)}; the numpy policy needs a single one.")
+    if names:
+        activation = names.pop()
+    else:
+        # No hidden layer: the activation is never applied, so any name describes the network.
+        try:
+            activation = activation_name(actor.activation_fn())
+        except ValueError:
+            activation = "relu"
+
+    mu = actor.mu
+    clip_mean = float(actor.clip_mean)
+    if isinstance(mu, nn.Sequential):
+        parts = list(mu)
+        if (
+            len(parts) != 2
+            or type(parts[0]) is not nn.Linear
+            or type(parts[1]) is not nn.Hardtanh
+            or float(parts[1].min_val) != -clip_mean
+            or float(parts[1].max_val) != clip_mean
+        ):
+            raise ValueError(
+                f"actor.mu must be Linear or Linear + Hardtanh(-clip_mean, clip_mean), got {mu}."
+            )
+        mu_linear = parts[0]
+    elif type(mu) is nn.Linear:
+        if clip_mean > 0.0:
+            raise ValueError(f"actor.clip_mean is {clip_mean} but actor.mu has no Hardtanh.")
+        mu_linear = mu
+    else:
+        raise ValueError(f"actor.mu must be Linear or Linear + Hardtanh, got {mu}.")
+    if mu_linear.bias is None:
+        raise ValueError("actor.mu's Linear layer must have a bias.")
+    arrays["mu.weight"] = _array(mu_linear.weight)
+    arrays["mu.bias"] = _array(mu_linear.bias)
+    arrays["log_std"] = _array(actor.log_std)
+
+    config = PolicyConfig(
+        activation=activation,
+        clip_mean=max(clip_mean, 0.0),
+        use_expln=bool(actor.use_expln),
+        full_std=bool(actor.full_std),
+        net_arch=net_arch,
+    )
+    return arrays, config
+
+
+def action_bounds(model: SAC) -> tuple[np.ndarray, np.ndarray]:
+    """Float32 copies of the model's action-space bounds ``(low, high)`` in env units.
+
+    Raises ValueError for a non-Box action space or non-finite bounds (the tanh-squashed policy
+    rescales to ``[low, high]`` and needs both finite).
+    """
+    space = model.action_space
+    if not isinstance(space, spaces.Box):
+        raise ValueError(f"the numpy policy needs a Box action space, got {space}.")
+    low = np.asarray(space.low, dtype=np.float32).copy()
+    high = np.asarray(space.high, dtype=np.float32).copy()
+    if not (np.isfinite(low).all() and np.isfinite(high).all()):
+        raise ValueError("action bounds must be finite for a tanh-squashed SAC policy.")
+    return low, high

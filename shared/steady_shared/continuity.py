@@ -1,0 +1,100 @@
+"""The paper's continuity cost: how much consecutive actions jump, relative to the action range.
+
+Section "Compromise Between Smoothness and Performance" defines
+
+    C = 100 * E_t[ ((a_{t+1} - a_t) / Delta_max)^2 ]
+
+with ``Delta_max`` the largest possible change of the action, i.e. ``high - low`` per action dim.
+The expectation runs over the ``T - 1`` consecutive pairs of an episode *and* over the action
+dims, so that C lies in [0, 100]: 0 for a constant action and 100 for an action jumping from one
+limit to the other at every step, whatever the number of action dims.  The paper uses the cost
+during training (C_train) as a proxy for the wear-and-tear of the robot.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["ContinuityMeter", "continuity_cost"]
+
+
+def _bounds(low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lo = np.atleast_1d(np.asarray(low, dtype=np.float64))
+    hi = np.atleast_1d(np.asarray(high, dtype=np.float64))
+    if lo.ndim != 1 or hi.shape != lo.shape:
+        raise ValueError(f"low and high must be 1-D arrays of the same shape, got {lo.shape} and {hi.shape}.")
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+        raise ValueError("low and high must be finite: the continuity cost normalises by high - low.")
+    if not (lo < hi).all():
+        raise ValueError("low must be strictly below high in every action dim.")
+    return lo, hi
+
+
+def continuity_cost(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> float:
+    """Continuity cost of one episode's actions ``[T, action_dim]`` in env units.
+
+    ``C = 100 * mean over t < T-1 and over dims j of ((a[t+1, j] - a[t, j]) / (high[j] - low[j]))**2``.
+    Episodes with fewer than two actions have no transition and cost 0.0.  Computed in float64.
+    Raises ValueError for a shape that does not match the bounds or for non-finite actions/bounds.
+    """
+    lo, hi = _bounds(low, high)
+    arr = np.asarray(actions, dtype=np.float64)
+    if arr.size == 0:
+        return 0.0
+    if arr.ndim != 2 or arr.shape[1] != lo.shape[0]:
+        raise ValueError(f"actions must have shape [T, {lo.shape[0]}], got {arr.shape}.")
+    if not np.isfinite(arr).all():
+        raise ValueError("actions contain NaN or inf.")
+    if arr.shape[0] < 2:
+        return 0.0
+    steps = np.diff(arr, axis=0) / (hi - lo)
+    return float(100.0 * np.mean(np.square(steps)))
+
+
+class ContinuityMeter:
+    """Running continuity cost for the control loop: O(1) time and memory per :meth:`update`.
+
+    Keeps the previous action, the sum of normalised squared differences and the number of
+    transitions; :attr:`value` equals :func:`continuity_cost` of every action passed since the last
+    :meth:`reset` (up to float64 rounding).
+    """
+
+    __slots__ = ("_count", "_dim", "_prev", "_range", "_sum")
+
+    def __init__(self, low: np.ndarray, high: np.ndarray) -> None:
+        lo, hi = _bounds(low, high)
+        self._dim = lo.shape[0]
+        self._range = hi - lo
+        self._prev = np.empty(self._dim, dtype=np.float64)
+        self._sum = 0.0
+        self._count = -1  # number of transitions; -1 until the first action
+
+    def reset(self) -> None:
+        """Forget the episode: the next action starts a new sequence."""
+        self._sum = 0.0
+        self._count = -1
+
+    def update(self, action: np.ndarray) -> None:
+        """Account for the next action (env units, shape ``[action_dim]``)."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (self._dim,):
+            raise ValueError(f"action must have shape ({self._dim},), got {a.shape}.")
+        if not np.isfinite(a).all():
+            raise ValueError("action contains NaN or inf.")
+        if self._count >= 0:
+            d = (a - self._prev) / self._range
+            self._sum += float(np.dot(d, d))
+        self._count += 1
+        self._prev[:] = a
+
+    @property
+    def transitions(self) -> int:
+        """Number of consecutive action pairs seen since the last reset."""
+        return max(self._count, 0)
+
+    @property
+    def value(self) -> float:
+        """Continuity cost of the actions seen since the last reset (0.0 before two actions)."""
+        if self._count < 1:
+            return 0.0
+        return 100.0 * self._sum / (self._count * self._dim)
