@@ -1,0 +1,301 @@
+"""The actor's fixed-rate control loop: observe, act with the local policy and gSDE noise, step, record.
+
+Per step the loop does only local work: the policy forward pass, the noise product, env.step, copying
+the transition into a preallocated batch and, when a batch is due, handing it to the outbox (which
+never blocks). New weights are swapped in by reference at the configured point:
+  - "immediate": at the next step;
+  - "resample": at the next noise resample (the exploration matrix and the policy change together);
+  - "episode": at the next episode start.
+Warm-up follows SB3: uniform random actions until the learner's published weights have seen
+`learning_starts` steps, unless the run asks for gSDE at warm-up (`use_sde_at_warmup`).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from steady_shared.continuity import ContinuityMeter
+from steady_shared.gsde import GSDENoise, NoiseSchedule
+from steady_shared.messages import EpisodeReport, HelloReply, PolicyWeights
+from steady_shared.policy import SACActorPolicy
+
+from .batching import BatchBuilder
+from .link import ActorLink
+from .timing import RateKeeper, TickStats
+
+log = logging.getLogger(__name__)
+
+SWAP_POINTS = ("immediate", "resample", "episode")
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """How the control loop runs."""
+
+    control_hz: float = 0.0
+    """Steps per second; 0 = as fast as the env goes (simulation)."""
+    batch_size: int = 64
+    """Transitions per batch sent to the learner."""
+    flush_interval_s: float = 0.05
+    """Send a partial batch once its first transition is this old."""
+    swap_at: str = "resample"
+    """When new weights take effect: immediate, resample or episode."""
+    sde_sample_freq: int | None = None
+    """Noise resample interval n (-1: once per episode); None: the run's setting."""
+    max_steps: int = 0
+    """Stop after this many training steps (0: until told to stop)."""
+    max_episodes: int = 0
+    """Stop after this many training episodes (0: until told to stop)."""
+    eval_every_episodes: int = 0
+    """Run deterministic evaluation episodes after every this many training episodes (0: never)."""
+    eval_episodes: int = 5
+    sync_at_reset: bool = False
+    """At each episode end, wait for weights trained on this actor's steps (the paper's episodic
+    protocol, where the robot waits while the learner trains). Bounded by sync_timeout_s."""
+    sync_timeout_s: float = 60.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.swap_at not in SWAP_POINTS:
+            raise ValueError(f"swap_at must be one of {', '.join(SWAP_POINTS)}, got {self.swap_at!r}")
+        if self.control_hz < 0:
+            raise ValueError(f"control_hz must be >= 0, got {self.control_hz}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+        if self.flush_interval_s <= 0:
+            raise ValueError(f"flush_interval_s must be > 0, got {self.flush_interval_s}")
+        for name in ("max_steps", "max_episodes", "eval_every_episodes"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.eval_episodes < 1:
+            raise ValueError(f"eval_episodes must be >= 1, got {self.eval_episodes}")
+
+
+class ControlLoop:
+    """Runs episodes on one env until a limit is reached or a stop is requested."""
+
+    def __init__(
+        self,
+        env: gym.Env[Any, Any],
+        link: ActorLink,
+        reply: HelloReply,
+        settings: LoopSettings,
+        stop: threading.Event,
+    ) -> None:
+        action_space = env.action_space
+        assert isinstance(action_space, gym.spaces.Box)
+        self.env = env
+        self.link = link
+        self.settings = settings
+        self.stop = stop
+        self.low = action_space.low.astype(np.float32)
+        self.high = action_space.high.astype(np.float32)
+        self.learning_starts = reply.learning_starts
+        self.use_sde_at_warmup = reply.use_sde_at_warmup
+        freq = settings.sde_sample_freq if settings.sde_sample_freq is not None else reply.sde_sample_freq
+        self.schedule = NoiseSchedule(freq)
+        self.noise: GSDENoise | None = None
+        """Made with the first weights (it needs their log_std); one seeded stream for the whole run."""
+        self.random = np.random.default_rng([settings.seed, 1])
+        self.policy: SACActorPolicy | None = None
+        self.weights: PolicyWeights | None = None
+        self.rate = RateKeeper(settings.control_hz)
+        self.episode_ticks = TickStats()
+        self.run_ticks = TickStats(capacity=4096)
+        obs_space = env.observation_space
+        assert obs_space.shape is not None and action_space.shape is not None
+        self.batch = BatchBuilder(
+            reply.run_id, link.hello.actor_id, obs_space.shape, action_space.shape, settings.batch_size
+        )
+        self.meter = ContinuityMeter(self.low, self.high)
+        self.steps_total = 0
+        self.episodes = 0
+        self.report_seq = 0
+        self.sync_timeouts = 0
+        self._batch_started = 0.0
+        self._needs_matrix = True
+        """Warm-up can end mid-episode: the first gSDE step then draws a matrix at once."""
+        self._reset_seed: int | None = settings.seed
+
+    # -- weights ---------------------------------------------------------------------------------
+    def _swap(self) -> None:
+        ready = self.link.take_weights()
+        if ready is None:
+            return
+        self.policy, self.weights = ready
+        if self.noise is None:
+            self.noise = self.policy.new_noise(self.settings.seed)
+        else:
+            self.noise.set_log_std(self.policy.log_std)
+
+    @property
+    def warming_up(self) -> bool:
+        if self.policy is None or self.weights is None:
+            return True
+        return not self.use_sde_at_warmup and self.weights.num_timesteps < self.learning_starts
+
+    @property
+    def policy_version(self) -> int:
+        return -1 if self.warming_up or self.weights is None else self.weights.version
+
+    # -- episodes --------------------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        settings = self.settings
+        self._swap()
+        while not self._should_stop():
+            self._episode(deterministic=False)
+            if settings.eval_every_episodes and self.episodes % settings.eval_every_episodes == 0:
+                for _ in range(settings.eval_episodes):
+                    if self._should_stop(ignore_limits=True) or self.policy is None:
+                        break
+                    self._episode(deterministic=True)
+        return self.summary()
+
+    def _should_stop(self, *, ignore_limits: bool = False) -> bool:
+        if self.stop.is_set() or self.link.stop_requested.is_set():
+            return True
+        if ignore_limits:
+            return False
+        settings = self.settings
+        return bool(
+            (settings.max_steps and self.steps_total >= settings.max_steps)
+            or (settings.max_episodes and self.episodes >= settings.max_episodes)
+        )
+
+    def _episode(self, *, deterministic: bool) -> None:
+        self._swap()  # an episode start is a swap point in every mode
+        obs, _ = self.env.reset(seed=self._reset_seed)
+        self._reset_seed = None
+        obs = np.asarray(obs, dtype=np.float32)
+        self.meter.reset()
+        self.episode_ticks.reset()
+        self.rate.restart()
+        episode_return, length = 0.0, 0
+        done = False
+        while not done:
+            lateness = self.rate.wait()
+            now = time.perf_counter()
+            self.episode_ticks.add(now, lateness)
+            self.run_ticks.add(now, lateness)
+            action = self._choose(obs, length, deterministic)
+            next_obs, reward, terminated, truncated, _ = self.env.step(action)
+            next_obs = np.asarray(next_obs, dtype=np.float32)
+            self.meter.update(action)
+            episode_return += float(reward)
+            length += 1
+            done = bool(terminated or truncated)
+            if not deterministic:
+                self._record(obs, action, float(reward), next_obs, bool(terminated), bool(truncated), now)
+                self.steps_total += 1
+                if self.settings.max_steps and self.steps_total >= self.settings.max_steps:
+                    done = True
+            obs = next_obs
+            if self.stop.is_set() or self.link.stop_requested.is_set():
+                break
+        if not deterministic:
+            self.episodes += 1
+            if len(self.batch):
+                self.link.send(self.batch.take())
+        self._report(deterministic, length, episode_return)
+        if not deterministic and self.settings.sync_at_reset:
+            self._await_fresh_weights()
+
+    def _choose(self, obs: np.ndarray, step: int, deterministic: bool) -> np.ndarray:
+        if self.settings.swap_at == "immediate" or self.policy is None:
+            self._swap()
+        policy = self.policy
+        if deterministic and policy is not None:
+            return policy.act(obs, None)
+        if self.warming_up or policy is None or self.noise is None:
+            return self.random.uniform(self.low, self.high).astype(np.float32)
+        if self.schedule.should_resample(step) or self._needs_matrix:
+            if self.settings.swap_at == "resample" and step > 0:
+                self._swap()
+                policy = self.policy
+                assert policy is not None
+            self.noise.resample()
+            self._needs_matrix = False
+        return policy.act(obs, self.noise.exploration_matrix)
+
+    def _record(
+        self,
+        obs: np.ndarray,
+        action: np.ndarray,
+        reward: float,
+        next_obs: np.ndarray,
+        terminated: bool,
+        truncated: bool,
+        now: float,
+    ) -> None:
+        batch = self.batch
+        version = self.policy_version
+        if len(batch) and batch.policy_version != version:
+            self.link.send(batch.take())
+        if not len(batch):
+            self._batch_started = now
+        batch.add(obs, action, reward, next_obs, terminated, truncated, version)
+        if batch.full or now - self._batch_started >= self.settings.flush_interval_s:
+            self.link.send(batch.take())
+
+    def _report(self, deterministic: bool, length: int, episode_return: float) -> None:
+        stats = self.link.stats()
+        report = EpisodeReport(
+            run_id=self.batch.run_id,
+            actor_id=self.batch.actor_id,
+            seq=self.report_seq,
+            policy_version=self.policy_version,
+            episode=self.episodes,
+            steps_total=self.steps_total,
+            length=length,
+            episode_return=episode_return,
+            continuity_cost=self.meter.value,
+            deterministic=deterministic,
+            achieved_hz=self.episode_ticks.achieved_hz(),
+            jitter_p99_ms=self.episode_ticks.jitter_p99_ms() if self.settings.control_hz > 0 else 0.0,
+            dropped_batches=stats["dropped_batches"],
+        )
+        self.report_seq += 1
+        self.link.send(report)
+        log.info(
+            "%s episode %d: return %.2f, length %d, continuity cost %.3f, %.1f Hz",
+            "eval" if deterministic else "train",
+            self.episodes,
+            episode_return,
+            length,
+            report.continuity_cost,
+            report.achieved_hz,
+        )
+
+    def _await_fresh_weights(self) -> None:
+        deadline = time.monotonic() + self.settings.sync_timeout_s
+        while time.monotonic() < deadline and not self._should_stop(ignore_limits=True):
+            self._swap()
+            if self.weights is not None and self.weights.num_timesteps >= self.steps_total:
+                return
+            time.sleep(0.002)
+        if not self._should_stop(ignore_limits=True):
+            self.sync_timeouts += 1
+            log.warning(
+                "no weights trained on step %d within %.0f s", self.steps_total, self.settings.sync_timeout_s
+            )
+
+    def summary(self) -> dict[str, Any]:
+        late = self.run_ticks.lateness()
+        return {
+            "steps_total": self.steps_total,
+            "episodes": self.episodes,
+            "batches_created": self.batch.next_seq,
+            "weights_version": self.weights.version if self.weights is not None else -1,
+            "noise_resamples": self.noise.resample_count if self.noise is not None else 0,
+            "sync_timeouts": self.sync_timeouts,
+            "rate_overruns": self.rate.overruns,
+            "jitter_p50_ms": float(np.percentile(np.abs(late), 50) * 1000) if len(late) else 0.0,
+            "jitter_p99_ms": float(np.percentile(np.abs(late), 99) * 1000) if len(late) else 0.0,
+            **self.link.stats(),
+        }

@@ -1,0 +1,178 @@
+"""`steady-local`: one learner and N actors on this machine, over an embedded Zenoh peer on loopback.
+
+The learner listens on 127.0.0.1:PORT; actors and the launcher's progress view connect to it. No Zenoh
+router, no multicast scouting. Ctrl-C stops the actors, then the learner (which checkpoints), and
+leaves no process behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from steady_shared.session import ZenohSettings, open_session
+
+from .processes import Child, start, stop_all, tail
+from .progress import ProgressView
+
+log = logging.getLogger("steady_launcher")
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="steady-local", description=__doc__.splitlines()[0] if __doc__ else ""
+    )
+    parser.add_argument("--env", default="Pendulum-v1", help="Gymnasium id or module:factory.")
+    parser.add_argument("--actors", type=int, default=2, help="Number of actor processes.")
+    parser.add_argument("--total-timesteps", type=int, default=None, help="Training budget (env steps).")
+    parser.add_argument("--control-hz", type=float, default=0.0, help="Each actor's control rate (0: free).")
+    parser.add_argument("--run-id", default=None, help="Default: {env}__{seed}__{time}.")
+    parser.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    parser.add_argument("--hyperparams", default=None, metavar="YAML")
+    parser.add_argument("-p", "--param", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--train-mode", choices=("ratio", "episodic"), default="ratio")
+    parser.add_argument(
+        "--sync-at-reset", action="store_true", help="Actors wait for fresh weights at reset."
+    )
+    parser.add_argument("--eval-every-episodes", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--port", type=int, default=0, help="Loopback port for the learner (0: pick one).")
+    parser.add_argument("--torch-threads", type=int, default=1)
+    parser.add_argument("--quiet", action="store_true", help="No live progress lines.")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if args.actors < 1:
+        parser.error("--actors must be >= 1")
+    run_id = args.run_id or f"{args.env.replace(':', '.').replace('/', '.')}__{args.seed}__{int(time.time())}"
+    run_dir = args.runs_dir / run_id
+    port = args.port or free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    learner_args = [
+        "--run-id",
+        run_id,
+        "--run-dir",
+        str(run_dir),
+        "--zenoh-listen",
+        endpoint,
+        "--train-mode",
+        args.train_mode,
+        "--seed",
+        str(args.seed),
+        "--torch-threads",
+        str(args.torch_threads),
+    ]
+    if args.hyperparams:
+        learner_args += ["--hyperparams", args.hyperparams, "--env-id", args.env]
+    for override in args.param:
+        learner_args += ["-p", override]
+    if args.total_timesteps:
+        learner_args += ["-p", f"n_timesteps={args.total_timesteps}"]
+    print(f"run {run_id}: learner + {args.actors} actor(s) on {args.env}, outputs in {run_dir}", flush=True)
+    learner = start("learner", "steady_learner.main", learner_args, run_dir / "processes")
+    actors: list[Child] = []
+    for index in range(args.actors):
+        actor_id = f"actor-{index}"
+        actor_args = [
+            "--run-id",
+            run_id,
+            "--actor-id",
+            actor_id,
+            "--env",
+            args.env,
+            "--zenoh-connect",
+            endpoint,
+            "--zenoh-listen",
+            "tcp/127.0.0.1:0",
+            "--seed",
+            str(args.seed * 1000 + index + 1),
+            "--control-hz",
+            str(args.control_hz),
+            "--summary-file",
+            str(run_dir / f"{actor_id}.json"),
+            "--eval-every-episodes",
+            str(args.eval_every_episodes),
+        ]
+        if args.sync_at_reset:
+            actor_args.append("--sync-at-reset")
+        actors.append(start(actor_id, "steady_actor.main", actor_args, run_dir / "processes"))
+    interrupted = False
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        nonlocal interrupted
+        interrupted = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    session = open_session(ZenohSettings(connect=(endpoint,), listen=("tcp/127.0.0.1:0",)))
+    view = ProgressView(session, run_id)
+    failed: Child | None = None
+    try:
+        last_line = 0.0
+        while not interrupted and learner.returncode is None:
+            failed = next((c for c in actors if c.returncode not in (None, 0)), None)
+            if failed is not None:
+                break
+            if not args.quiet and time.monotonic() - last_line >= 2.0:
+                print(view.line(), flush=True)
+                last_line = time.monotonic()
+            time.sleep(0.1)
+    finally:
+        view.close()
+        session.close()
+        stop_all([actors, [learner]], timeout_s=30.0)
+    if failed is not None:
+        print(
+            f"{failed.name} exited with code {failed.returncode}:\n{tail(failed.log_path)}", file=sys.stderr
+        )
+        return 1
+    if learner.returncode not in (0, -signal.SIGINT):
+        print(f"learner exited with code {learner.returncode}:\n{tail(learner.log_path)}", file=sys.stderr)
+        return 1
+    print_summary(run_dir, interrupted)
+    return 130 if interrupted else 0
+
+
+def print_summary(run_dir: Path, interrupted: bool) -> None:
+    summary_path = run_dir / "summary.json"
+    if not summary_path.exists():
+        print(f"no learner summary in {run_dir}", file=sys.stderr)
+        return
+    learner: dict[str, Any] = json.loads(summary_path.read_text())
+    counters = learner.get("counters", {})
+    print("stopped by Ctrl-C" if interrupted else "training budget done")
+    print(
+        f"learner: {learner['num_timesteps']} steps, {learner['n_updates']} gradient steps, "
+        f"{learner['episodes']} episodes, weights v{learner['weights_version']}, "
+        f"lost {counters.get('transport/lost', 0)}, duplicates {counters.get('transport/duplicates', 0)}, "
+        f"rejected {counters.get('transport/rejected', 0)}, {learner['wall_s']:.0f} s"
+    )
+    for actor_file in sorted(run_dir.glob("actor-*.json")):
+        actor = json.loads(actor_file.read_text())
+        print(
+            f"{actor_file.stem}: {actor['steps_total']} steps, {actor['episodes']} episodes, "
+            f"sent {actor['sent_transitions']}, dropped batches {actor['dropped_batches']}"
+        )
+    print(f"checkpoint: {learner['checkpoint']}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

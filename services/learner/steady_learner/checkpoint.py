@@ -1,0 +1,66 @@
+"""Checkpoints a restarted learner resumes from: the SB3 model zip (`SAC.load` opens it), SB3's replay
+buffer, and the learner's own state (weights version, schedule debt, transport accounting).
+
+Each file is written under a temporary name and renamed into place; `state.json` is written last and
+names the step count the model and buffer belong to.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3 import SAC
+
+MODEL = "model.zip"
+BUFFER = "replay_buffer.pkl"
+STATE = "state.json"
+
+
+@dataclass
+class LearnerState:
+    """What the learner needs besides the model and the buffer to continue where it stopped."""
+
+    num_timesteps: int = 0
+    weights_version: int = -1
+    """Newest published weights version (-1: none yet)."""
+    owed_updates: float = 0.0
+    """Gradient steps due but not yet done."""
+    episodes: int = 0
+    counters: dict[str, int] = field(default_factory=dict)
+    sequences: dict[str, dict[str, int]] = field(default_factory=dict)
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+
+
+def exists(directory: Path) -> bool:
+    return (directory / STATE).is_file() and (directory / MODEL).is_file()
+
+
+def save(directory: Path, model: SAC, state: LearnerState) -> Path:
+    """Write a checkpoint and return the model zip's path."""
+    directory.mkdir(parents=True, exist_ok=True)
+    model_tmp = directory / f".tmp-{MODEL}"
+    model.save(model_tmp)
+    os.replace(model_tmp, directory / MODEL)
+    buffer_tmp = directory / f".tmp-{BUFFER}"
+    model.save_replay_buffer(buffer_tmp)
+    os.replace(buffer_tmp, directory / BUFFER)
+    state_tmp = directory / f".tmp-{STATE}"
+    state_tmp.write_text(json.dumps(asdict(state), indent=2, sort_keys=True), encoding="utf-8")
+    os.replace(state_tmp, directory / STATE)
+    return directory / MODEL
+
+
+def load_state(directory: Path) -> LearnerState:
+    try:
+        raw = json.loads((directory / STATE).read_text(encoding="utf-8"))
+        return LearnerState(**raw)
+    except (OSError, ValueError, TypeError) as error:
+        raise ValueError(f"checkpoint state {directory / STATE} is unreadable: {error}") from None
+
+
+def restore_buffer(directory: Path, model: SAC) -> None:
+    model.load_replay_buffer(directory / BUFFER)

@@ -1,0 +1,473 @@
+"""The learner process: admits actors, ingests their transitions into SB3's replay buffer, trains with
+SB3's own `train()`, publishes weights and checkpoints.
+
+Threads:
+  - Zenoh's callback threads only enqueue (queries) or fill bounded FIFO channels (samples).
+  - The inbox thread answers queries (hello, latest weights) and decodes and validates every payload
+    (`Ingest`); accepted batches go to the main thread through a queue.
+  - The main thread owns the SB3 model: it writes batches into the replay buffer, trains in chunks of
+    `train_chunk` gradient steps, publishes weights, logs and checkpoints.
+A full FIFO channel blocks Zenoh's delivery, which with CongestionControl.BLOCK pushes back to the
+actors' sender threads: a slow learner slows the senders, never the actors' control loops.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+from collections import deque
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import zenoh
+from stable_baselines3 import SAC
+from stable_baselines3.common.logger import configure
+from steady_shared.codec import encode
+from steady_shared.keys import Keys
+from steady_shared.messages import Command, EpisodeReport, HelloReply, LearnerStatus, TransitionBatch
+from steady_shared.session import open_session
+
+from . import checkpoint
+from .buffer import extend, scale_actions
+from .ingest import Ingest
+from .model import build_sac, load_sac, model_spaces
+from .params import SACParams
+from .publish import WeightsPublisher
+from .schedule import UpdateSchedule
+from .settings import LearnerSettings
+
+log = logging.getLogger(__name__)
+
+CHANNEL_CAPACITY = 1024
+STATUS_EVERY_S = 1.0
+
+
+@dataclass
+class LearnerSummary:
+    """What a finished learner reports (also written to run_dir/summary.json)."""
+
+    run_id: str
+    num_timesteps: int
+    n_updates: int
+    weights_version: int
+    episodes: int
+    checkpoint: str | None
+    counters: dict[str, int]
+    actors: dict[str, dict[str, int]]
+    wall_s: float
+
+
+class Learner:
+    """One run's learner. `run()` blocks until the budget is done or `stop()` is called."""
+
+    def __init__(self, settings: LearnerSettings, params: SACParams) -> None:
+        self.settings = settings
+        self.params = params
+        self.keys = Keys(settings.run_id)
+        self.ingest = Ingest(settings.run_id, max_message_bytes=settings.max_message_bytes)
+        self.model: SAC | None = None
+        self.state = checkpoint.LearnerState(hyperparams=params.to_dict())
+        self.schedule = UpdateSchedule(
+            mode=settings.train_mode,
+            updates_per_step=settings.updates_per_step or params.updates_per_step(),
+            learning_starts=params.learning_starts,
+        )
+        self._stop = threading.Event()
+        self._accepted: queue.Queue[tuple[TransitionBatch, list[int]]] = queue.Queue()
+        self._reports: queue.Queue[EpisodeReport] = queue.Queue()
+        self._queries: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
+        self._recent_reports: deque[EpisodeReport] = deque(maxlen=100)
+        self._last_eval: EpisodeReport | None = None
+        self._publisher: WeightsPublisher | None = None
+        self._stop_sent = False
+        self._status_seq = 0
+
+    def stop(self) -> None:
+        """Ask `run()` to finish: it saves a checkpoint and closes the session."""
+        self._stop.set()
+
+    # -- lifecycle -------------------------------------------------------------------------------
+    def run(self) -> LearnerSummary:
+        settings = self.settings
+        if settings.torch_threads:
+            torch.set_num_threads(settings.torch_threads)
+        settings.run_dir.mkdir(parents=True, exist_ok=True)
+        started = time.monotonic()
+        resumed = settings.resume and checkpoint.exists(settings.checkpoint_dir)
+        if resumed:
+            self._restore()
+        session = open_session(settings.zenoh)
+        try:
+            return self._serve(session, started)
+        finally:
+            session.close()
+
+    def _serve(self, session: zenoh.Session, started: float) -> LearnerSummary:
+        keys = self.keys
+        weights_pub = session.declare_publisher(
+            keys.weights(), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self._commands = session.declare_publisher(
+            keys.commands(), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self._status = session.declare_publisher(keys.learner_status())
+        self._publisher = WeightsPublisher(
+            self.settings.run_id, weights_pub, last_version=self.state.weights_version
+        )
+        transitions = session.declare_subscriber(
+            keys.transitions_any(), zenoh.handlers.FifoChannel(CHANNEL_CAPACITY)
+        )
+        reports = session.declare_subscriber(
+            keys.episodes_any(), zenoh.handlers.FifoChannel(CHANNEL_CAPACITY)
+        )
+        hello = session.declare_queryable(keys.hello(), lambda q: self._queries.put(("hello", q)))
+        latest = session.declare_queryable(keys.weights_latest(), lambda q: self._queries.put(("weights", q)))
+        inbox = threading.Thread(target=self._inbox, args=(transitions, reports), name="inbox", daemon=True)
+        inbox.start()
+        if self.model is not None:
+            self._publish()
+        token = session.liveliness().declare_token(keys.learner_alive())
+        log.info("learner for run %s ready (mode %s)", self.settings.run_id, self.settings.train_mode)
+        try:
+            self._main_loop()
+        finally:
+            self._stop.set()
+            inbox.join(timeout=5)
+            token.undeclare()
+            for entity in (hello, latest, transitions, reports):
+                entity.undeclare()
+            summary = self._finish(started)
+        return summary
+
+    def _main_loop(self) -> None:
+        last_log = last_status = time.monotonic()
+        idle = False
+        while not self._stop.is_set():
+            if self.model is None:
+                if self.ingest.observation_space is None:
+                    self._stop.wait(0.01)
+                    continue
+                self._build()
+            ingested = self._drain(wait_s=0.005 if idle else 0.0)
+            trained = self._train()
+            idle = not ingested and not trained
+            now = time.monotonic()
+            self._maybe_publish(now)
+            if self._checkpoint_due():
+                self._checkpoint()
+            if now - last_status >= STATUS_EVERY_S:
+                self._send_status()
+                last_status = now
+            if now - last_log >= self.settings.log_every_s:
+                self._log_progress()
+                last_log = now
+            if self._budget_done():
+                if not self._stop_sent:
+                    self._commands.put(
+                        encode(
+                            Command(
+                                run_id=self.settings.run_id, command="stop", reason="training budget reached"
+                            )
+                        )
+                    )
+                    self._stop_sent = True
+                if self.schedule.owed < 1 and self.settings.exit_when_done:
+                    log.info("budget of %d steps done", self.params.n_timesteps)
+                    break
+
+    def _finish(self, started: float) -> LearnerSummary:
+        path: Path | None = None
+        if self.model is not None:
+            if self._publisher is not None:
+                self._publish()
+            self._send_status()
+            path = self._checkpoint()
+            self._log_progress()
+        summary = LearnerSummary(
+            run_id=self.settings.run_id,
+            num_timesteps=self.state.num_timesteps,
+            n_updates=int(self.model._n_updates) if self.model is not None else 0,
+            weights_version=self.state.weights_version,
+            episodes=self.state.episodes,
+            checkpoint=str(path) if path else None,
+            counters=dict(self.ingest.counters),
+            actors=self.ingest.sequence_state(),
+            wall_s=time.monotonic() - started,
+        )
+        (self.settings.run_dir / "summary.json").write_text(json.dumps(asdict(summary), indent=2))
+        return summary
+
+    # -- model -----------------------------------------------------------------------------------
+    def _build(self) -> None:
+        assert self.ingest.observation_space is not None and self.ingest.action_space is not None
+        self.model = build_sac(
+            self.params,
+            self.ingest.observation_space,
+            self.ingest.action_space,
+            seed=self.settings.seed,
+            tensorboard_log=None,
+            device=self.settings.device,
+        )
+        self._prepare_model()
+        log.info(
+            "built SAC for observation %s, action %s",
+            self.ingest.observation_space.shape,
+            self.ingest.action_space.shape,
+        )
+        self._publish()
+
+    def _restore(self) -> None:
+        directory = self.settings.checkpoint_dir
+        self.state = checkpoint.load_state(directory)
+        obs_space, act_space = model_spaces(directory / checkpoint.MODEL)
+        self.ingest.fix_spaces(obs_space, act_space)
+        self.ingest.restore(self.state.sequences)
+        self.ingest.counters.update(self.state.counters)
+        self.model = load_sac(directory / checkpoint.MODEL, obs_space, act_space, device=self.settings.device)
+        checkpoint.restore_buffer(directory, self.model)
+        self.model.num_timesteps = self.state.num_timesteps
+        self.schedule.owed = self.state.owed_updates
+        self._prepare_model()
+        log.info(
+            "resumed run %s at %d steps, %d gradient steps, weights version %d",
+            self.settings.run_id,
+            self.state.num_timesteps,
+            self.model._n_updates,
+            self.state.weights_version,
+        )
+
+    def _prepare_model(self) -> None:
+        """Set the bookkeeping SB3's `learn()` would have set: we drive `train()` ourselves."""
+        model = self.model
+        assert model is not None
+        model._total_timesteps = self.params.n_timesteps
+        model.start_time = time.time_ns()
+        model._num_timesteps_at_start = model.num_timesteps
+        model.ep_info_buffer = deque(maxlen=model._stats_window_size)
+        model.ep_success_buffer = deque(maxlen=model._stats_window_size)
+        model.set_logger(configure(str(self.settings.run_dir / "logs"), ["csv", "tensorboard"]))
+
+    # -- data ------------------------------------------------------------------------------------
+    def _inbox(self, transitions: Any, reports: Any) -> None:
+        """Answer queries and validate payloads until stopped (runs on its own thread)."""
+        while not self._stop.is_set():
+            busy = False
+            while True:
+                try:
+                    kind, query = self._queries.get_nowait()
+                except queue.Empty:
+                    break
+                busy = True
+                self._answer(kind, query)
+            for _ in range(256):
+                sample = transitions.try_recv()
+                if sample is None:
+                    break
+                busy = True
+                batch = self.ingest.accept_batch(sample.payload.to_bytes())
+                if batch is not None:
+                    self._accepted.put((batch, self.ingest.episode_steps(batch)))
+            for _ in range(64):
+                sample = reports.try_recv()
+                if sample is None:
+                    break
+                busy = True
+                report = self.ingest.accept_report(sample.payload.to_bytes())
+                if report is not None:
+                    self._reports.put(report)
+            if not busy:
+                time.sleep(0.0005)
+
+    def _answer(self, kind: str, query: Any) -> None:
+        try:
+            if kind == "hello":
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                hello, reason = self.ingest.admit(payload)
+                reply = HelloReply(
+                    run_id=self.settings.run_id,
+                    actor_id=hello.actor_id if hello is not None else "unknown",
+                    accepted=not reason,
+                    reason=reason,
+                    weights_version=self.state.weights_version,
+                    learning_starts=self.params.learning_starts,
+                    use_sde_at_warmup=self.params.use_sde_at_warmup,
+                    sde_sample_freq=self.params.sde_sample_freq,
+                )
+                if not reason and hello is not None:
+                    log.info("actor %s joined", hello.actor_id)
+                query.reply(self.keys.hello(), encode(reply))
+            else:
+                latest = self._publisher.latest if self._publisher is not None else None
+                if latest is None:
+                    query.reply_err(b"no weights published yet")
+                else:
+                    query.reply(self.keys.weights_latest(), latest)
+        except Exception:  # a peer that vanished mid-query must not take the inbox down
+            log.exception("answering a %s query failed", kind)
+
+    def _drain(self, *, wait_s: float, max_batches: int = 256) -> int:
+        """Move accepted batches into the replay buffer (waiting up to `wait_s` for the first one);
+        return how many transitions were added."""
+        model = self.model
+        assert model is not None and self.ingest.action_space is not None
+        low, high = self.ingest.action_space.low, self.ingest.action_space.high
+        added = 0
+        for index in range(max_batches):
+            try:
+                batch, episode_lengths = (
+                    self._accepted.get(timeout=wait_s)
+                    if index == 0 and wait_s > 0
+                    else (self._accepted.get_nowait())
+                )
+            except queue.Empty:
+                break
+            room = self.params.n_timesteps - self.state.num_timesteps
+            take = min(batch.size, max(room, 0))
+            if take < batch.size:
+                self.ingest.counters["transport/after_budget"] += batch.size - take
+            if take == 0:
+                continue
+            extend(
+                model.replay_buffer,  # type: ignore[arg-type]
+                batch.observations[:take],
+                batch.next_observations[:take],
+                scale_actions(batch.actions[:take], low, high),
+                batch.rewards[:take],
+                batch.terminated[:take],
+                batch.truncated[:take],
+            )
+            before = self.state.num_timesteps
+            self.state.num_timesteps += take
+            model.num_timesteps = self.state.num_timesteps
+            self.schedule.on_steps(before, self.state.num_timesteps)
+            for length in episode_lengths if take == batch.size else []:
+                self.schedule.on_episode(length, self.state.num_timesteps)
+                self._episode_pending_publish = True
+            added += take
+        while True:
+            try:
+                report = self._reports.get_nowait()
+            except queue.Empty:
+                break
+            self._record_report(report)
+        return added
+
+    def _record_report(self, report: EpisodeReport) -> None:
+        model = self.model
+        assert model is not None
+        if report.deterministic:
+            self._last_eval = report
+            model.logger.record("eval/mean_reward", report.episode_return)
+            model.logger.record("eval/continuity_cost", report.continuity_cost)
+            return
+        self.state.episodes += 1
+        model._episode_num = self.state.episodes
+        assert model.ep_info_buffer is not None
+        model.ep_info_buffer.append({"r": report.episode_return, "l": report.length})
+        self._recent_reports.append(report)
+
+    # -- training and publishing -----------------------------------------------------------------
+    _episode_pending_publish = False
+    _updates_since_publish = 0
+    _last_publish = 0.0
+
+    def _train(self) -> bool:
+        model = self.model
+        assert model is not None
+        if model.replay_buffer is None or model.replay_buffer.size() == 0:
+            return False
+        steps = self.schedule.take(self.settings.train_chunk)
+        if steps == 0:
+            return False
+        model._update_current_progress_remaining(self.state.num_timesteps, self.params.n_timesteps)
+        model.train(gradient_steps=steps, batch_size=self.params.batch_size)
+        self._updates_since_publish += steps
+        return True
+
+    def _maybe_publish(self, now: float) -> None:
+        episode_done = self._episode_pending_publish and self.schedule.owed < 1
+        due = self._updates_since_publish >= self.settings.publish_every_updates or (
+            self._updates_since_publish > 0 and now - self._last_publish >= self.settings.publish_every_s
+        )
+        if (self.settings.train_mode == "episodic" and episode_done) or (
+            self.settings.train_mode == "ratio" and due
+        ):
+            self._publish()
+
+    def _publish(self) -> None:
+        assert self._publisher is not None and self.model is not None
+        self.state.weights_version = self._publisher.publish(self.model)
+        self._updates_since_publish = 0
+        self._episode_pending_publish = False
+        self._last_publish = time.monotonic()
+
+    _last_checkpoint_steps = 0
+
+    def _checkpoint_due(self) -> bool:
+        return self.state.num_timesteps - self._last_checkpoint_steps >= self.settings.checkpoint_every_steps
+
+    def _checkpoint(self) -> Path:
+        assert self.model is not None
+        self.state.owed_updates = self.schedule.owed
+        self.state.counters = dict(self.ingest.counters)
+        self.state.sequences = self.ingest.sequence_state()
+        path = checkpoint.save(self.settings.checkpoint_dir, self.model, self.state)
+        self._last_checkpoint_steps = self.state.num_timesteps
+        log.info("checkpoint at %d steps: %s", self.state.num_timesteps, path)
+        return path
+
+    def _budget_done(self) -> bool:
+        return self.state.num_timesteps >= self.params.n_timesteps
+
+    # -- reporting -------------------------------------------------------------------------------
+    def _metrics(self) -> dict[str, float]:
+        reports = list(self._recent_reports)
+        metrics: dict[str, float] = {"learner/owed_updates": float(self.schedule.owed)}
+        if reports:
+            metrics["rollout/ep_rew_mean"] = float(np.mean([r.episode_return for r in reports]))
+            metrics["rollout/continuity_cost"] = float(np.mean([r.continuity_cost for r in reports]))
+            metrics["actor/achieved_hz"] = float(np.mean([r.achieved_hz for r in reports]))
+            metrics["actor/jitter_p99_ms"] = float(np.max([r.jitter_p99_ms for r in reports]))
+        if self._last_eval is not None:
+            metrics["eval/return"] = self._last_eval.episode_return
+        return metrics
+
+    def _send_status(self) -> None:
+        model = self.model
+        status = LearnerStatus(
+            run_id=self.settings.run_id,
+            seq=self._status_seq,
+            num_timesteps=self.state.num_timesteps,
+            total_timesteps=self.params.n_timesteps,
+            n_updates=int(model._n_updates) if model is not None else 0,
+            weights_version=self.state.weights_version,
+            episodes=self.state.episodes,
+            counters={k: int(v) for k, v in self.ingest.counters.items()},
+            metrics=self._metrics(),
+        )
+        self._status_seq += 1
+        self._status.put(encode(status))
+
+    def _log_progress(self) -> None:
+        model = self.model
+        if model is None:
+            return
+        for name, value in {**self.ingest.counters, **self._metrics()}.items():
+            model.logger.record(name, value)
+        model.dump_logs()
+        log.info(
+            "steps %d/%d, gradient steps %d, weights v%d, episodes %d, lost %d, rejected %d",
+            self.state.num_timesteps,
+            self.params.n_timesteps,
+            model._n_updates,
+            self.state.weights_version,
+            self.state.episodes,
+            self.ingest.counters["transport/lost"],
+            self.ingest.counters["transport/rejected"],
+        )

@@ -1,0 +1,115 @@
+"""The learner's settings: where it talks, how it trains, where it writes. Built once in `main()`.
+
+Network and process settings live here; the experiment's hyperparameters are `SACParams`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+from steady_shared.session import ZenohSettings, add_zenoh_arguments, zenoh_settings_from_args
+
+TRAIN_MODES = ("ratio", "episodic")
+
+
+@dataclass(frozen=True)
+class LearnerSettings:
+    """Everything the learner process needs besides the hyperparameters."""
+
+    run_id: str
+    """The run this learner owns; actors of other runs are refused."""
+    run_dir: Path
+    """Checkpoints, TensorBoard logs, CSV progress and the summary go here."""
+    zenoh: ZenohSettings
+    train_mode: str = "ratio"
+    """ratio: gradient steps per received env step while robots keep moving;
+    episodic: all of an episode's gradient steps once it ends (the paper's setting)."""
+    updates_per_step: float | None = None
+    """Gradient steps per env step; default from the hyperparameters' train_freq and gradient_steps."""
+    publish_every_updates: int = 64
+    """Publish weights after this many gradient steps (episodic mode also publishes after each episode)."""
+    publish_every_s: float = 2.0
+    """...or after this many seconds with at least one new gradient step."""
+    train_chunk: int = 16
+    """Gradient steps per `train()` call, so ingest and publishing interleave with training."""
+    checkpoint_every_steps: int = 10_000
+    """Checkpoint model + replay buffer every this many accepted env steps (and at the end)."""
+    log_every_s: float = 5.0
+    seed: int | None = 0
+    device: str = "cpu"
+    torch_threads: int = 0
+    """torch intra-op threads; 0 keeps torch's default."""
+    max_message_bytes: int = 8 * 1024 * 1024
+    resume: bool = True
+    """Resume from run_dir's checkpoint if there is one."""
+    exit_when_done: bool = True
+    """Stop once the budget is collected and its gradient steps are done."""
+
+    def __post_init__(self) -> None:
+        if self.train_mode not in TRAIN_MODES:
+            raise ValueError(f"train_mode must be one of {', '.join(TRAIN_MODES)}, got {self.train_mode!r}")
+        if self.updates_per_step is not None and self.updates_per_step <= 0:
+            raise ValueError(f"updates_per_step must be > 0, got {self.updates_per_step}")
+        for name in ("publish_every_updates", "train_chunk", "checkpoint_every_steps", "max_message_bytes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("publish_every_s", "log_every_s"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+
+    @property
+    def checkpoint_dir(self) -> Path:
+        return self.run_dir / "checkpoint"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="steady-learner", description="Train SAC with gSDE on transitions streamed by Steady actors."
+    )
+    parser.add_argument("--run-id", required=True, help="Run identifier ([A-Za-z0-9_.-], at most 64).")
+    parser.add_argument("--run-dir", type=Path, default=None, help="Output folder (default runs/RUN_ID).")
+    parser.add_argument(
+        "--hyperparams", default=None, metavar="YAML", help="RL Zoo style hyperparameter file."
+    )
+    parser.add_argument("--env-id", default=None, help="Key to pick in a Zoo file that has several envs.")
+    parser.add_argument(
+        "-p", "--param", action="append", default=[], metavar="KEY=VALUE", help="Override one hyperparameter."
+    )
+    parser.add_argument("--train-mode", choices=TRAIN_MODES, default="ratio")
+    parser.add_argument("--updates-per-step", type=float, default=None)
+    parser.add_argument("--publish-every-updates", type=int, default=64)
+    parser.add_argument("--publish-every-s", type=float, default=2.0)
+    parser.add_argument("--train-chunk", type=int, default=16)
+    parser.add_argument("--checkpoint-every-steps", type=int, default=10_000)
+    parser.add_argument("--log-every-s", type=float, default=5.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--torch-threads", type=int, default=0)
+    parser.add_argument("--max-message-bytes", type=int, default=8 * 1024 * 1024)
+    parser.add_argument("--no-resume", action="store_true", help="Ignore an existing checkpoint.")
+    parser.add_argument("--keep-running", action="store_true", help="Do not exit when the budget is done.")
+    add_zenoh_arguments(parser)
+    return parser
+
+
+def settings_from_args(args: argparse.Namespace) -> LearnerSettings:
+    return LearnerSettings(
+        run_id=args.run_id,
+        run_dir=args.run_dir or Path("runs") / args.run_id,
+        zenoh=zenoh_settings_from_args(args),
+        train_mode=args.train_mode,
+        updates_per_step=args.updates_per_step,
+        publish_every_updates=args.publish_every_updates,
+        publish_every_s=args.publish_every_s,
+        train_chunk=args.train_chunk,
+        checkpoint_every_steps=args.checkpoint_every_steps,
+        log_every_s=args.log_every_s,
+        seed=args.seed,
+        device=args.device,
+        torch_threads=args.torch_threads,
+        max_message_bytes=args.max_message_bytes,
+        resume=not args.no_resume,
+        exit_when_done=not args.keep_running,
+    )

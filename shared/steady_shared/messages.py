@@ -1,0 +1,279 @@
+"""Typed messages of Steady's wire protocol (schema version 1).
+
+Every message is a frozen dataclass. The classes hold data only; the rules a message must obey on the
+wire (dtypes, shapes, ranges, finiteness, id syntax) are enforced by :mod:`steady_shared.codec`, which
+validates on both ``encode`` and ``decode``. ``docs/protocol.md`` describes the byte-level format.
+
+Arrays are numpy arrays. Messages that carry arrays compare equal when every scalar field is equal and
+every array has the same dtype, shape and values; they are not hashable.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, fields
+from typing import Any, TypeAlias
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+"""Version of the wire schema this package speaks; every encoded message carries it as ``"v"``."""
+
+ID_PATTERN = r"^[A-Za-z0-9_.-]{1,64}$"
+"""Syntax of run ids and actor ids (also used for ``ActorHello.exploration``)."""
+
+_ID_RE = re.compile(r"[A-Za-z0-9_.-]{1,64}")
+
+COMMANDS: frozenset[str] = frozenset({"stop"})
+"""Values allowed in ``Command.command``."""
+
+ConfigValue: TypeAlias = str | int | float | bool | list[int]
+"""Type of a value in ``PolicyWeights.config``."""
+
+
+def is_valid_id(value: object) -> bool:
+    """Return True if ``value`` is a str matching :data:`ID_PATTERN` (``re.fullmatch``, no newline)."""
+    return isinstance(value, str) and _ID_RE.fullmatch(value) is not None
+
+
+def _values_equal(a: object, b: object) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return (
+            isinstance(a, np.ndarray)
+            and isinstance(b, np.ndarray)
+            and a.dtype == b.dtype
+            and a.shape == b.shape
+            and bool(np.array_equal(a, b))
+        )
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_values_equal(a[k], b[k]) for k in a)
+    return bool(a == b)
+
+
+def _dataclass_equal(a: object, b: object) -> bool:
+    return type(a) is type(b) and all(
+        _values_equal(getattr(a, f.name), getattr(b, f.name))
+        for f in fields(a)  # type: ignore[arg-type]
+    )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class BoxSpace:
+    """A box-shaped space: element-wise bounds ``low <= x <= high``.
+
+    ``low`` and ``high`` are float32 arrays of the same shape. Bounds may be ``-inf``/``+inf`` (an
+    unbounded observation, e.g. HalfCheetah's ``Box(-inf, inf, (26,))``) but never NaN, and
+    ``low <= high`` everywhere. The constructor checks this and raises ``ValueError``; use
+    :meth:`BoxSpace.of` to build one from any array-like bounds.
+    """
+
+    low: np.ndarray
+    high: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("low", "high"):
+            value = getattr(self, name)
+            if not isinstance(value, np.ndarray) or value.dtype != np.float32:
+                got = value.dtype if isinstance(value, np.ndarray) else type(value).__name__
+                raise ValueError(f"BoxSpace.{name} must be a float32 numpy array, got {got}")
+        if self.low.shape != self.high.shape:
+            raise ValueError(f"BoxSpace bounds differ in shape: low {self.low.shape}, high {self.high.shape}")
+        if np.isnan(self.low).any() or np.isnan(self.high).any():
+            raise ValueError("BoxSpace bounds must not be NaN")
+        if (self.low > self.high).any():
+            raise ValueError(f"BoxSpace has low > high at {int((self.low > self.high).sum())} position(s)")
+
+    @classmethod
+    def of(cls, low: Any, high: Any) -> BoxSpace:
+        """Build a space from array-likes (e.g. a gymnasium ``Box``'s ``low`` and ``high``).
+
+        The bounds are copied, converted to float32 (values beyond float32's range become +-inf) and
+        made read-only, then checked as in the constructor (``ValueError`` on NaN, shape mismatch or
+        ``low > high``).
+        """
+        with np.errstate(over="ignore"):
+            lo = np.array(low, dtype=np.float32, copy=True)
+            hi = np.array(high, dtype=np.float32, copy=True)
+        lo.flags.writeable = False
+        hi.flags.writeable = False
+        return cls(low=lo, high=hi)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Shape of one element of the space."""
+        return tuple(self.low.shape)
+
+    def __eq__(self, other: object) -> bool:
+        return _dataclass_equal(self, other)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ActorHello:
+    """Sent by an actor when it joins a run (payload of the Zenoh get on ``Keys.hello()``).
+
+    ``control_hz`` is the actor's control rate in Hz (>= 0; 0 means unpaced, as fast as possible).
+    ``exploration`` names the exploration scheme the actor runs (a token with the id syntax; its
+    values are defined by the actor and learner). ``sde_sample_freq`` (>= -1) follows
+    stable-baselines3 (> 0: resample the gSDE noise every ``sde_sample_freq`` steps). ``seed`` is the
+    actor's RNG seed, 0 <= seed < 2**32.
+    """
+
+    run_id: str
+    actor_id: str
+    observation_space: BoxSpace
+    action_space: BoxSpace
+    control_hz: float
+    exploration: str
+    sde_sample_freq: int
+    seed: int
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class HelloReply:
+    """The learner's answer to an :class:`ActorHello`.
+
+    ``reason`` is ``""`` when ``accepted`` and a non-empty explanation otherwise; a refused actor must not
+    send transitions. ``weights_version`` is the newest ``PolicyWeights.version`` the learner has
+    published, or -1 if none yet. The last three fields carry the run's warm-up settings:
+    ``learning_starts`` (>= 0) is the number of environment steps of warm-up before training starts,
+    ``use_sde_at_warmup`` whether warm-up actions come from the gSDE policy instead of uniform random
+    actions, and ``sde_sample_freq`` (>= -1) the run's gSDE noise resampling frequency.
+    """
+
+    run_id: str
+    actor_id: str
+    accepted: bool
+    reason: str
+    weights_version: int
+    learning_starts: int
+    use_sde_at_warmup: bool
+    sde_sample_freq: int
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class TransitionBatch:
+    """``n >= 1`` consecutive transitions collected by one actor.
+
+    ``observations`` and ``next_observations`` are float32 ``[n, *obs_shape]``; ``actions`` float32
+    ``[n, *act_shape]`` in environment units; ``rewards`` float32 ``[n]``; ``terminated`` and
+    ``truncated`` bool ``[n]``. ``seq`` counts this actor's batches from 0 (+1 per batch);
+    ``policy_version`` is the ``PolicyWeights.version`` that chose the actions, or -1 for warm-up random
+    actions.
+    """
+
+    run_id: str
+    actor_id: str
+    seq: int
+    policy_version: int
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    next_observations: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+
+    @property
+    def size(self) -> int:
+        """Number of transitions ``n``."""
+        return int(self.rewards.shape[0])
+
+    def __eq__(self, other: object) -> bool:
+        return _dataclass_equal(self, other)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True, eq=False)
+class PolicyWeights:
+    """The actor network's parameters, published by the learner.
+
+    ``version`` (>= 0) strictly increases with every publication of a run. ``num_timesteps`` and
+    ``n_updates`` are the learner's counters when the weights were taken. ``arrays`` maps parameter
+    names to float32 arrays of any shape; ``config`` is a flat dict of str/int/float/bool/list-of-int
+    values whose keys are defined by the policy module.
+    """
+
+    run_id: str
+    version: int
+    num_timesteps: int
+    n_updates: int
+    arrays: dict[str, np.ndarray]
+    config: dict[str, ConfigValue]
+
+    def __eq__(self, other: object) -> bool:
+        return _dataclass_equal(self, other)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EpisodeReport:
+    """One per finished episode of an actor.
+
+    ``seq`` counts this actor's episode reports from 0. ``deterministic`` is True for evaluation
+    episodes (actions ``mu(s)`` only, no exploration noise). ``achieved_hz`` and ``jitter_p99_ms`` are
+    the measured control rate and 99th-percentile loop jitter (0.0 when unknown); ``dropped_batches``
+    counts transition batches the actor could not send.
+    """
+
+    run_id: str
+    actor_id: str
+    seq: int
+    policy_version: int
+    episode: int
+    steps_total: int
+    length: int
+    episode_return: float
+    continuity_cost: float
+    deterministic: bool
+    achieved_hz: float
+    jitter_p99_ms: float
+    dropped_batches: int
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Command:
+    """A lifecycle command to all actors of a run; ``command`` is one of :data:`COMMANDS`."""
+
+    run_id: str
+    command: str
+    reason: str
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LearnerStatus:
+    """Periodic progress of the learner, for monitoring (launcher, API).
+
+    ``seq`` counts the learner's status messages from 0. ``num_timesteps`` of ``total_timesteps``
+    environment steps have been received; ``n_updates`` gradient steps done; ``weights_version`` is the
+    newest published ``PolicyWeights.version`` (-1: none yet); ``episodes`` the number of episode
+    reports received. ``counters`` maps names (e.g. ``"transport/lost"``) to int64 counts and
+    ``metrics`` maps names (e.g. ``"rollout/ep_rew_mean"``) to floats; a metric may be NaN or
+    infinite (a diverging loss is worth reporting), unlike every other float of the protocol.
+    """
+
+    run_id: str
+    seq: int
+    num_timesteps: int
+    total_timesteps: int
+    n_updates: int
+    weights_version: int
+    episodes: int
+    counters: dict[str, int]
+    metrics: dict[str, float]
+
+
+Message: TypeAlias = (
+    ActorHello | HelloReply | TransitionBatch | PolicyWeights | EpisodeReport | Command | LearnerStatus
+)
+"""Any message of the protocol."""
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    "actor_hello": ActorHello,
+    "hello_reply": HelloReply,
+    "transition_batch": TransitionBatch,
+    "policy_weights": PolicyWeights,
+    "episode_report": EpisodeReport,
+    "command": Command,
+    "learner_status": LearnerStatus,
+}
+"""Wire ``"type"`` name of every message class."""
+
+TYPE_NAMES: dict[type[Message], str] = {cls: name for name, cls in MESSAGE_TYPES.items()}
+"""Inverse of :data:`MESSAGE_TYPES`."""

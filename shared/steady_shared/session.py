@@ -1,0 +1,88 @@
+"""Opening Zenoh sessions the same way in every Steady process.
+
+Every process (actor, learner, launcher) builds a `ZenohSettings` from its command line and opens its
+session with `open_session`. Multicast scouting is off unless asked for: Steady peers find each other
+through explicit endpoints (loopback for the local launcher, a router in compose), which keeps tests and
+robots from discovering strangers on the lab network.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass, field
+
+import zenoh
+
+MODES = ("peer", "client", "router")
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    """Where a process's Zenoh session listens and connects."""
+
+    mode: str = "peer"
+    """Zenoh mode: peer (default), client (through a router) or router."""
+    listen: tuple[str, ...] = ()
+    """Endpoints to listen on, such as tcp/127.0.0.1:7447."""
+    connect: tuple[str, ...] = ()
+    """Endpoints to connect to, such as tcp/127.0.0.1:7447 or tcp/router:7447."""
+    multicast_scouting: bool = False
+    """Discover peers by UDP multicast. Off by default: endpoints are explicit."""
+    config_file: str | None = None
+    """A json5 Zenoh config file (TLS, access control...); the fields above override it."""
+    extra: dict[str, str] = field(default_factory=dict)
+    """Further json5 settings by path, for example {"transport/link/tx/lease": "3000"}."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"zenoh mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        for endpoint in (*self.listen, *self.connect):
+            if "/" not in endpoint:
+                raise ValueError(f"zenoh endpoint {endpoint!r} must look like tcp/HOST:PORT")
+
+    def to_config(self) -> zenoh.Config:
+        """The Zenoh configuration these settings describe."""
+        config = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
+        config.insert_json5("mode", json.dumps(self.mode))
+        config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.listen:
+            config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        if self.connect:
+            config.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        for path, value in self.extra.items():
+            config.insert_json5(path, value)
+        return config
+
+
+def open_session(settings: ZenohSettings) -> zenoh.Session:
+    """Open a Zenoh session. The caller must close it (`with` or `.close()`): sessions left open can
+    hang the interpreter at exit, and they are not fork-safe (start child processes with spawn)."""
+    return zenoh.open(settings.to_config())
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the --zenoh-* flags every Steady command shares."""
+    group = parser.add_argument_group("zenoh")
+    group.add_argument("--zenoh-mode", default="peer", choices=MODES, help="Zenoh session mode.")
+    group.add_argument(
+        "--zenoh-listen", action="append", default=[], metavar="ENDPOINT", help="Endpoint to listen on."
+    )
+    group.add_argument(
+        "--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="Endpoint to connect to."
+    )
+    group.add_argument(
+        "--zenoh-multicast-scouting", action="store_true", help="Discover peers by UDP multicast."
+    )
+    group.add_argument("--zenoh-config", default=None, metavar="FILE", help="A json5 Zenoh config file.")
+
+
+def zenoh_settings_from_args(args: argparse.Namespace) -> ZenohSettings:
+    """Build ZenohSettings from the flags added by `add_zenoh_arguments`."""
+    return ZenohSettings(
+        mode=args.zenoh_mode,
+        listen=tuple(args.zenoh_listen),
+        connect=tuple(args.zenoh_connect),
+        multicast_scouting=args.zenoh_multicast_scouting,
+        config_file=args.zenoh_config,
+    )
