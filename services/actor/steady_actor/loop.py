@@ -118,6 +118,7 @@ class ControlLoop:
         self.episodes = 0
         self.report_seq = 0
         self.sync_timeouts = 0
+        self.versions_installed: list[int] = []
         self._batch_started = 0.0
         self._needs_matrix = True
         """Warm-up can end mid-episode: the first gSDE step then draws a matrix at once."""
@@ -129,6 +130,7 @@ class ControlLoop:
         if ready is None:
             return
         self.policy, self.weights = ready
+        self.versions_installed.append(self.weights.version)
         if self.noise is None:
             self.noise = self.policy.new_noise(self.settings.seed)
         else:
@@ -292,6 +294,7 @@ class ControlLoop:
             "episodes": self.episodes,
             "batches_created": self.batch.next_seq,
             "weights_version": self.weights.version if self.weights is not None else -1,
+            "weights_versions_installed": self.versions_installed,
             "noise_resamples": self.noise.resample_count if self.noise is not None else 0,
             "sync_timeouts": self.sync_timeouts,
             "rate_overruns": self.rate.overruns,

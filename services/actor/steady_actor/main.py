@@ -22,6 +22,9 @@ from .loop import SWAP_POINTS, ControlLoop, LoopSettings
 
 log = logging.getLogger("steady_actor")
 
+HEAVY_MODULES = {"torch", "stable_baselines3", "fastapi", "sqlalchemy"}
+"""Never imported on the robot; the summary lists any that were (it must stay empty)."""
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="steady-actor", description="Run one Steady actor.")
@@ -162,6 +165,7 @@ def run_actor(
         finally:
             link.close()
         summary.update(link.stats())
+        summary["heavy_modules_loaded"] = sorted(HEAVY_MODULES & set(sys.modules))
         return summary
     finally:
         session.close()

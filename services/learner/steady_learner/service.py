@@ -46,6 +46,7 @@ log = logging.getLogger(__name__)
 
 CHANNEL_CAPACITY = 1024
 STATUS_EVERY_S = 1.0
+DRAIN_GRACE_S = 0.3
 
 
 @dataclass
@@ -85,7 +86,15 @@ class Learner:
         self._recent_reports: deque[EpisodeReport] = deque(maxlen=100)
         self._last_eval: EpisodeReport | None = None
         self._publisher: WeightsPublisher | None = None
-        self._stop_sent = False
+        self._stop_sent_at = -1e9
+        self._alive_actors: set[str] = set()
+        self._alive_lock = threading.Lock()
+        self._drain_since: float | None = None
+        self._actors_left_at: float | None = None
+        self._episode_pending_publish = False
+        self._updates_since_publish = 0
+        self._last_publish = 0.0
+        self._last_checkpoint_steps = 0
         self._status_seq = 0
 
     def stop(self) -> None:
@@ -128,6 +137,9 @@ class Learner:
         )
         hello = session.declare_queryable(keys.hello(), lambda q: self._queries.put(("hello", q)))
         latest = session.declare_queryable(keys.weights_latest(), lambda q: self._queries.put(("weights", q)))
+        alive = session.liveliness().declare_subscriber(
+            keys.actors_alive_any(), self._on_actor_liveliness, history=True
+        )
         inbox = threading.Thread(target=self._inbox, args=(transitions, reports), name="inbox", daemon=True)
         inbox.start()
         if self.model is not None:
@@ -140,7 +152,7 @@ class Learner:
             self._stop.set()
             inbox.join(timeout=5)
             token.undeclare()
-            for entity in (hello, latest, transitions, reports):
+            for entity in (hello, latest, transitions, reports, alive):
                 entity.undeclare()
             summary = self._finish(started)
         return summary
@@ -168,16 +180,13 @@ class Learner:
                 self._log_progress()
                 last_log = now
             if self._budget_done():
-                if not self._stop_sent:
-                    self._commands.put(
-                        encode(
-                            Command(
-                                run_id=self.settings.run_id, command="stop", reason="training budget reached"
-                            )
-                        )
+                if now - self._stop_sent_at >= 1.0:  # repeated for late joiners and lost commands
+                    stop = Command(
+                        run_id=self.settings.run_id, command="stop", reason="training budget reached"
                     )
-                    self._stop_sent = True
-                if self.schedule.owed < 1 and self.settings.exit_when_done:
+                    self._commands.put(encode(stop))
+                    self._stop_sent_at = now
+                if self.schedule.owed < 1 and self.settings.exit_when_done and self._actors_gone(now):
                     log.info("budget of %d steps done", self.params.n_timesteps)
                     break
 
@@ -373,10 +382,6 @@ class Learner:
         self._recent_reports.append(report)
 
     # -- training and publishing -----------------------------------------------------------------
-    _episode_pending_publish = False
-    _updates_since_publish = 0
-    _last_publish = 0.0
-
     def _train(self) -> bool:
         model = self.model
         assert model is not None
@@ -407,8 +412,6 @@ class Learner:
         self._episode_pending_publish = False
         self._last_publish = time.monotonic()
 
-    _last_checkpoint_steps = 0
-
     def _checkpoint_due(self) -> bool:
         return self.state.num_timesteps - self._last_checkpoint_steps >= self.settings.checkpoint_every_steps
 
@@ -421,6 +424,32 @@ class Learner:
         self._last_checkpoint_steps = self.state.num_timesteps
         log.info("checkpoint at %d steps: %s", self.state.num_timesteps, path)
         return path
+
+    def _on_actor_liveliness(self, sample: zenoh.Sample) -> None:
+        try:
+            actor_id = self.keys.actor_from_alive_key(str(sample.key_expr))
+        except ValueError:
+            return
+        with self._alive_lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive_actors.add(actor_id)
+            else:
+                self._alive_actors.discard(actor_id)
+
+    def _actors_gone(self, now: float) -> bool:
+        """True once every actor told to stop has left (its liveliness token is gone) and a short grace
+        period has drained what it sent last, or after `drain_timeout_s`: so that every transition an
+        actor sent is received, even those that crossed the stop command."""
+        if self._drain_since is None:
+            self._drain_since = now
+        with self._alive_lock:
+            alive = bool(self._alive_actors)
+        if alive:
+            self._actors_left_at = None
+            return now - self._drain_since >= self.settings.drain_timeout_s
+        if self._actors_left_at is None:
+            self._actors_left_at = now
+        return now - self._actors_left_at >= DRAIN_GRACE_S
 
     def _budget_done(self) -> bool:
         return self.state.num_timesteps >= self.params.n_timesteps

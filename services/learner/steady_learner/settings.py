@@ -46,6 +46,8 @@ class LearnerSettings:
     """Resume from run_dir's checkpoint if there is one."""
     exit_when_done: bool = True
     """Stop once the budget is collected and its gradient steps are done."""
+    drain_timeout_s: float = 10.0
+    """After the budget, wait this long at most for actors to stop and deliver what they sent."""
 
     def __post_init__(self) -> None:
         if self.train_mode not in TRAIN_MODES:
@@ -55,7 +57,7 @@ class LearnerSettings:
         for name in ("publish_every_updates", "train_chunk", "checkpoint_every_steps", "max_message_bytes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("publish_every_s", "log_every_s"):
+        for name in ("publish_every_s", "log_every_s", "drain_timeout_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
@@ -90,6 +92,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-message-bytes", type=int, default=8 * 1024 * 1024)
     parser.add_argument("--no-resume", action="store_true", help="Ignore an existing checkpoint.")
     parser.add_argument("--keep-running", action="store_true", help="Do not exit when the budget is done.")
+    parser.add_argument(
+        "--drain-timeout-s",
+        type=float,
+        default=10.0,
+        help="After the budget, wait this long at most for actors to stop.",
+    )
     add_zenoh_arguments(parser)
     return parser
 
@@ -112,4 +120,5 @@ def settings_from_args(args: argparse.Namespace) -> LearnerSettings:
         max_message_bytes=args.max_message_bytes,
         resume=not args.no_resume,
         exit_when_done=not args.keep_running,
+        drain_timeout_s=args.drain_timeout_s,
     )

@@ -1,0 +1,89 @@
+"""Helpers for tests that run Steady's real processes on loopback (tiny nets, short budgets)."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from steady_launcher.processes import Child, start, stop_all, tail
+
+TINY = [
+    "-p", "policy_kwargs=dict(net_arch=[16, 16])",
+    "-p", "buffer_size=5000",
+    "-p", "batch_size=32",
+    "-p", "learning_starts=100",
+]
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def endpoint(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+def wait_until(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+
+
+def wait_exit(child: Child, timeout_s: float) -> int:
+    try:
+        return child.process.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f"{child.name} still running after {timeout_s:.0f} s:\n{tail(child.log_path)}") from None
+
+
+def read_json(path: Path) -> Any:
+    return json.loads(path.read_text())
+
+
+class Processes:
+    """Starts learners and actors for one test and stops whatever is left at the end."""
+
+    def __init__(self, tmp_path: Path) -> None:
+        self.tmp_path = tmp_path
+        self.port = free_port()
+        self.children: list[Child] = []
+
+    def learner(self, run_dir: Path, *args: str, name: str = "learner") -> Child:
+        child = start(name, "steady_learner.main", [
+            "--run-id", "test", "--run-dir", str(run_dir), "--zenoh-listen", endpoint(self.port),
+            "--torch-threads", "1", *TINY, *args,
+        ], self.tmp_path / "logs")
+        self.children.append(child)
+        return child
+
+    def actor(self, actor_id: str, *args: str, env: str = "Pendulum-v1") -> Child:
+        child = start(actor_id, "steady_actor.main", [
+            "--run-id", "test", "--actor-id", actor_id, "--env", env,
+            "--zenoh-connect", endpoint(self.port), "--zenoh-listen", "tcp/127.0.0.1:0",
+            "--summary-file", str(self.tmp_path / f"{actor_id}.json"), "--hello-timeout-s", "60", *args,
+        ], self.tmp_path / "logs")
+        self.children.append(child)
+        return child
+
+    def stop(self) -> None:
+        stop_all([self.children], timeout_s=15)
+
+
+@pytest.fixture
+def processes(tmp_path: Path) -> Iterator[Processes]:
+    procs = Processes(tmp_path)
+    try:
+        yield procs
+    finally:
+        procs.stop()

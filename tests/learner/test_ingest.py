@@ -1,0 +1,138 @@
+"""The learner's ingest: admission, sequence accounting and every rejection, counted by kind."""
+
+from dataclasses import replace
+
+import msgpack
+import numpy as np
+import pytest
+from steady_learner.ingest import Ingest
+from steady_shared.codec import encode
+from steady_shared.messages import ActorHello, BoxSpace, EpisodeReport, TransitionBatch
+
+OBS = BoxSpace.of(np.full(3, -np.inf), np.full(3, np.inf))
+ACT = BoxSpace.of(np.full(1, -2.0), np.full(1, 2.0))
+
+
+def hello(actor: str = "a0", run: str = "run", act: BoxSpace = ACT) -> bytes:
+    return encode(
+        ActorHello(run_id=run, actor_id=actor, observation_space=OBS, action_space=act, control_hz=0.0,
+                   exploration="gsde", sde_sample_freq=0, seed=1)
+    )
+
+
+def batch(seq: int, actor: str = "a0", n: int = 4, run: str = "run", **override: np.ndarray) -> bytes:
+    arrays = {
+        "observations": np.zeros((n, 3), np.float32),
+        "actions": np.zeros((n, 1), np.float32),
+        "rewards": np.ones(n, np.float32),
+        "next_observations": np.zeros((n, 3), np.float32),
+        "terminated": np.zeros(n, bool),
+        "truncated": np.zeros(n, bool),
+    }
+    arrays.update(override)
+    return encode(TransitionBatch(run_id=run, actor_id=actor, seq=seq, policy_version=-1, **arrays))
+
+
+@pytest.fixture
+def ingest() -> Ingest:
+    ingest = Ingest("run", max_message_bytes=1 << 20)
+    assert ingest.admit(hello()) == (ingest.actors["a0"].hello, "")
+    return ingest
+
+
+def test_in_order_batches_are_accepted(ingest: Ingest) -> None:
+    for seq in range(3):
+        assert ingest.accept_batch(batch(seq)) is not None
+    assert ingest.counters["transport/transitions"] == 12
+    assert ingest.counters["transport/lost"] == 0
+
+
+def test_gaps_count_as_lost_until_the_late_batch_arrives(ingest: Ingest) -> None:
+    assert ingest.accept_batch(batch(0)) is not None
+    assert ingest.accept_batch(batch(3)) is not None
+    assert ingest.counters["transport/lost"] == 2
+    assert ingest.accept_batch(batch(1)) is not None  # late, accepted once
+    assert ingest.counters["transport/lost"] == 1
+    assert ingest.counters["transport/late"] == 1
+    assert ingest.accept_batch(batch(1)) is None  # now a duplicate
+    assert ingest.accept_batch(batch(3)) is None
+    assert ingest.counters["transport/duplicates"] == 2
+    assert ingest.counters["transport/transitions"] == 12
+
+
+def test_first_batch_after_zero_missing_counts_as_lost(ingest: Ingest) -> None:
+    assert ingest.accept_batch(batch(2)) is not None
+    assert ingest.counters["transport/lost"] == 2
+
+
+def test_actor_with_other_spaces_is_refused_and_the_run_keeps_its_spaces(ingest: Ingest) -> None:
+    other = BoxSpace.of(np.full(1, -1.0), np.full(1, 1.0))
+    admitted, reason = ingest.admit(hello("a1", act=other))
+    assert admitted is not None and "differ" in reason
+    assert "a1" not in ingest.actors and ingest.action_space == ACT
+    assert ingest.counters["transport/rejected/space_mismatch"] == 1
+
+
+@pytest.mark.parametrize(
+    ("payload", "kind"),
+    [
+        (b"\xc1\xc1 not msgpack", "malformed"),
+        (msgpack.packb([1, 2, 3]), "malformed"),
+        (msgpack.packb({"v": 99, "type": "transition_batch"}), "schema_version"),
+        (b"x" * 5000, "oversized"),
+    ],
+)
+def test_undecodable_payloads_are_rejected_by_kind(ingest: Ingest, payload: bytes, kind: str) -> None:
+    small = Ingest("run", max_message_bytes=4096)
+    small.admit(hello())
+    assert small.accept_batch(payload) is None
+    assert small.counters[f"transport/rejected/{kind}"] == 1
+
+
+def test_wrong_shapes_non_finite_values_unknown_actors_and_other_runs_are_rejected(ingest: Ingest) -> None:
+    cases = {
+        "space_mismatch": batch(0, observations=np.zeros((4, 5), np.float32),
+                                next_observations=np.zeros((4, 5), np.float32)),
+        "unknown_actor": batch(0, actor="stranger"),
+        "wrong_run": batch(0, run="other"),
+    }
+    for kind, payload in cases.items():
+        assert ingest.accept_batch(payload) is None, kind
+        assert ingest.counters[f"transport/rejected/{kind}"] == 1, kind
+    bad_actions = batch(0, actions=np.full((4, 1), 3.0, np.float32))
+    assert ingest.accept_batch(bad_actions) is None
+    assert ingest.counters["transport/rejected/space_mismatch"] == 2
+    nan_rewards = bytearray(batch(0))
+    # flip one float32 reward (1.0 = 00 00 80 3f) into NaN without re-encoding (encode refuses NaN)
+    where = nan_rewards.find(np.ones(4, np.float32).tobytes())
+    nan_rewards[where : where + 4] = np.float32(np.nan).tobytes()
+    assert ingest.accept_batch(bytes(nan_rewards)) is None
+    assert ingest.counters["transport/rejected/non_finite"] == 1
+    # nothing accepted before is lost, and valid data still flows
+    assert ingest.accept_batch(batch(0)) is not None
+    assert ingest.counters["transport/transitions"] == 4
+
+
+def test_episode_lengths_span_batches(ingest: Ingest) -> None:
+    ends = np.array([False, False, True, False])
+    first = ingest.accept_batch(batch(0, terminated=ends))
+    assert first is not None and ingest.episode_steps(first) == [3]
+    second = ingest.accept_batch(batch(1, truncated=np.array([False, True, False, True])))
+    assert second is not None and ingest.episode_steps(second) == [3, 2]
+
+
+def test_reports_need_an_admitted_actor(ingest: Ingest) -> None:
+    report = EpisodeReport(run_id="run", actor_id="a0", seq=0, policy_version=0, episode=1, steps_total=200,
+                           length=200, episode_return=-100.0, continuity_cost=1.0, deterministic=False,
+                           achieved_hz=30.0, jitter_p99_ms=0.2, dropped_batches=0)
+    assert ingest.accept_report(encode(report)) == report
+    assert ingest.accept_report(encode(replace(report, actor_id="stranger"))) is None
+    assert ingest.counters["transport/rejected/unknown_actor"] == 1
+
+
+def test_restored_sequence_accounting_applies_at_hello() -> None:
+    ingest = Ingest("run", max_message_bytes=1 << 20)
+    ingest.restore({"a0": {"next_seq": 10, "transitions": 40}})
+    ingest.admit(hello())
+    assert ingest.accept_batch(batch(12)) is not None
+    assert ingest.counters["transport/lost"] == 2
