@@ -13,8 +13,15 @@ def _builder(capacity: int = 3) -> BatchBuilder:
 
 def _fill(builder: BatchBuilder, n: int, version: int = 0) -> None:
     for i in range(n):
-        builder.add(np.full(2, i, np.float32), np.zeros(1, np.float32), float(i), np.full(2, i + 1, np.float32),
-                    False, i == n - 1, version)
+        builder.add(
+            np.full(2, i, np.float32),
+            np.zeros(1, np.float32),
+            float(i),
+            np.full(2, i + 1, np.float32),
+            False,
+            i == n - 1,
+            version,
+        )
 
 
 def test_batches_carry_consecutive_sequence_numbers_and_copies() -> None:
@@ -38,9 +45,21 @@ def test_outbox_drops_oldest_and_counts_by_kind() -> None:
     for _ in range(3):
         _fill(builder, 1)
         batches.append(builder.take())
-    report = EpisodeReport(run_id="run", actor_id="a0", seq=0, policy_version=0, episode=1, steps_total=3,
-                           length=3, episode_return=0.0, continuity_cost=0.0, deterministic=False,
-                           achieved_hz=0.0, jitter_p99_ms=0.0, dropped_batches=0)
+    report = EpisodeReport(
+        run_id="run",
+        actor_id="a0",
+        seq=0,
+        policy_version=0,
+        episode=1,
+        steps_total=3,
+        length=3,
+        episode_return=0.0,
+        continuity_cost=0.0,
+        deterministic=False,
+        achieved_hz=0.0,
+        jitter_p99_ms=0.0,
+        dropped_batches=0,
+    )
     for item in batches:
         outbox.put(item)
     outbox.put(report)

@@ -14,10 +14,14 @@ import pytest
 from steady_launcher.processes import Child, start, stop_all, tail
 
 TINY = [
-    "-p", "policy_kwargs=dict(net_arch=[16, 16])",
-    "-p", "buffer_size=5000",
-    "-p", "batch_size=32",
-    "-p", "learning_starts=100",
+    "-p",
+    "policy_kwargs=dict(net_arch=[16, 16])",
+    "-p",
+    "buffer_size=5000",
+    "-p",
+    "batch_size=32",
+    "-p",
+    "learning_starts=100",
 ]
 
 
@@ -44,7 +48,9 @@ def wait_exit(child: Child, timeout_s: float) -> int:
     try:
         return child.process.wait(timeout=timeout_s)
     except subprocess.TimeoutExpired:
-        raise AssertionError(f"{child.name} still running after {timeout_s:.0f} s:\n{tail(child.log_path)}") from None
+        raise AssertionError(
+            f"{child.name} still running after {timeout_s:.0f} s:\n{tail(child.log_path)}"
+        ) from None
 
 
 def read_json(path: Path) -> Any:
@@ -60,19 +66,49 @@ class Processes:
         self.children: list[Child] = []
 
     def learner(self, run_dir: Path, *args: str, name: str = "learner") -> Child:
-        child = start(name, "steady_learner.main", [
-            "--run-id", "test", "--run-dir", str(run_dir), "--zenoh-listen", endpoint(self.port),
-            "--torch-threads", "1", *TINY, *args,
-        ], self.tmp_path / "logs")
+        child = start(
+            name,
+            "steady_learner.main",
+            [
+                "--run-id",
+                "test",
+                "--run-dir",
+                str(run_dir),
+                "--zenoh-listen",
+                endpoint(self.port),
+                "--torch-threads",
+                "1",
+                *TINY,
+                *args,
+            ],
+            self.tmp_path / "logs",
+        )
         self.children.append(child)
         return child
 
     def actor(self, actor_id: str, *args: str, env: str = "Pendulum-v1") -> Child:
-        child = start(actor_id, "steady_actor.main", [
-            "--run-id", "test", "--actor-id", actor_id, "--env", env,
-            "--zenoh-connect", endpoint(self.port), "--zenoh-listen", "tcp/127.0.0.1:0",
-            "--summary-file", str(self.tmp_path / f"{actor_id}.json"), "--hello-timeout-s", "60", *args,
-        ], self.tmp_path / "logs")
+        child = start(
+            actor_id,
+            "steady_actor.main",
+            [
+                "--run-id",
+                "test",
+                "--actor-id",
+                actor_id,
+                "--env",
+                env,
+                "--zenoh-connect",
+                endpoint(self.port),
+                "--zenoh-listen",
+                "tcp/127.0.0.1:0",
+                "--summary-file",
+                str(self.tmp_path / f"{actor_id}.json"),
+                "--hello-timeout-s",
+                "60",
+                *args,
+            ],
+            self.tmp_path / "logs",
+        )
         self.children.append(child)
         return child
 

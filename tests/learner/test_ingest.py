@@ -15,8 +15,16 @@ ACT = BoxSpace.of(np.full(1, -2.0), np.full(1, 2.0))
 
 def hello(actor: str = "a0", run: str = "run", act: BoxSpace = ACT) -> bytes:
     return encode(
-        ActorHello(run_id=run, actor_id=actor, observation_space=OBS, action_space=act, control_hz=0.0,
-                   exploration="gsde", sde_sample_freq=0, seed=1)
+        ActorHello(
+            run_id=run,
+            actor_id=actor,
+            observation_space=OBS,
+            action_space=act,
+            control_hz=0.0,
+            exploration="gsde",
+            sde_sample_freq=0,
+            seed=1,
+        )
     )
 
 
@@ -91,8 +99,9 @@ def test_undecodable_payloads_are_rejected_by_kind(ingest: Ingest, payload: byte
 
 def test_wrong_shapes_non_finite_values_unknown_actors_and_other_runs_are_rejected(ingest: Ingest) -> None:
     cases = {
-        "space_mismatch": batch(0, observations=np.zeros((4, 5), np.float32),
-                                next_observations=np.zeros((4, 5), np.float32)),
+        "space_mismatch": batch(
+            0, observations=np.zeros((4, 5), np.float32), next_observations=np.zeros((4, 5), np.float32)
+        ),
         "unknown_actor": batch(0, actor="stranger"),
         "wrong_run": batch(0, run="other"),
     }
@@ -122,9 +131,21 @@ def test_episode_lengths_span_batches(ingest: Ingest) -> None:
 
 
 def test_reports_need_an_admitted_actor(ingest: Ingest) -> None:
-    report = EpisodeReport(run_id="run", actor_id="a0", seq=0, policy_version=0, episode=1, steps_total=200,
-                           length=200, episode_return=-100.0, continuity_cost=1.0, deterministic=False,
-                           achieved_hz=30.0, jitter_p99_ms=0.2, dropped_batches=0)
+    report = EpisodeReport(
+        run_id="run",
+        actor_id="a0",
+        seq=0,
+        policy_version=0,
+        episode=1,
+        steps_total=200,
+        length=200,
+        episode_return=-100.0,
+        continuity_cost=1.0,
+        deterministic=False,
+        achieved_hz=30.0,
+        jitter_p99_ms=0.2,
+        dropped_batches=0,
+    )
     assert ingest.accept_report(encode(report)) == report
     assert ingest.accept_report(encode(replace(report, actor_id="stranger"))) is None
     assert ingest.counters["transport/rejected/unknown_actor"] == 1

@@ -16,14 +16,19 @@ def test_zoo_entry_with_schedule_policy_kwargs_and_episodic_train_freq() -> None
             "train_freq": [1, "episode"],
             "gradient_steps": -1,
             "ent_coef": "auto_0.1",
-            "policy_kwargs": "dict(log_std_init=-3, net_arch=[400, 300], activation_fn=nn.ReLU, use_expln=True)",
+            "policy_kwargs": (
+                "dict(log_std_init=-3, net_arch=[400, 300], activation_fn=nn.ReLU, use_expln=True)"
+            ),
         }
     )
     kwargs = params.sb3_kwargs()
     assert kwargs["learning_rate"](0.5) == pytest.approx(0.5 * 7.3e-4)
     assert kwargs["train_freq"] == (1, "episode")
     assert kwargs["policy_kwargs"] == {
-        "log_std_init": -3.0, "net_arch": [400, 300], "activation_fn": nn.ReLU, "use_expln": True,
+        "log_std_init": -3.0,
+        "net_arch": [400, 300],
+        "activation_fn": nn.ReLU,
+        "use_expln": True,
     }
     assert params.updates_per_step() == 1.0
 
@@ -67,8 +72,12 @@ def test_bad_hyperparameters_are_refused_by_name(raw: dict[str, object], named: 
 
 def test_load_params_picks_the_env_entry_and_applies_overrides(tmp_path: Path) -> None:
     path = tmp_path / "sac.yml"
-    path.write_text("Pendulum-v1:\n  n_timesteps: 20000\n  learning_rate: !!float 1e-3\nOther-v0:\n  tau: 0.5\n")
-    params = load_params(str(path), ["batch_size=64", "policy_kwargs=dict(net_arch=[16])"], env_id="Pendulum-v1")
+    path.write_text(
+        "Pendulum-v1:\n  n_timesteps: 20000\n  learning_rate: !!float 1e-3\nOther-v0:\n  tau: 0.5\n"
+    )
+    params = load_params(
+        str(path), ["batch_size=64", "policy_kwargs=dict(net_arch=[16])"], env_id="Pendulum-v1"
+    )
     assert (params.n_timesteps, params.learning_rate, params.batch_size) == (20000, 1e-3, 64)
     assert params.sb3_policy_kwargs() == {"net_arch": [16]}
     with pytest.raises(ParamsError, match="key=value"):
