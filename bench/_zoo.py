@@ -1,0 +1,59 @@
+"""RL Zoo hyperparameters for the plain-SB3 baselines, read from the same file steady-learner reads.
+
+The conversion from a Zoo entry to `stable_baselines3.SAC` keyword arguments is written here on
+purpose rather than borrowed from `steady_learner.params`: a baseline that shared the learner's
+parsing would also share its bugs. It does what the RL Zoo does for the keys the benchmarks use:
+`policy` and `n_timesteps` are not SAC arguments, `train_freq: [n, unit]` becomes a tuple, and a
+`policy_kwargs` string such as `"dict(log_std_init=-3, net_arch=[400, 300])"` becomes a dict (parsed
+with `ast`, literals only, where the Zoo calls `eval`).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+from typing import Any
+
+import yaml
+from _common import BENCH
+
+ZOO_FILE = BENCH / "configs" / "zoo_sac.yml"
+
+
+def load_entry(env_id: str, path: Path = ZOO_FILE) -> dict[str, Any]:
+    """The Zoo entry for `env_id` in `path` (a mapping keyed by env id)."""
+    loaded = yaml.safe_load(path.read_text()) or {}
+    if env_id not in loaded:
+        raise KeyError(f"{path} has no entry for {env_id!r} (it has {', '.join(loaded)})")
+    return dict(loaded[env_id])
+
+
+def _policy_kwargs(value: Any) -> dict[str, Any]:
+    if isinstance(value, dict):
+        return dict(value)
+    tree = ast.parse(str(value).strip(), mode="eval").body
+    if isinstance(tree, ast.Call) and isinstance(tree.func, ast.Name) and tree.func.id == "dict":
+        return {kw.arg: ast.literal_eval(kw.value) for kw in tree.keywords if kw.arg}
+    raise ValueError(f"policy_kwargs: expected dict(...) or a mapping, got {value!r}")
+
+
+def sb3_kwargs(entry: dict[str, Any]) -> dict[str, Any]:
+    """Keyword arguments for `SAC("MlpPolicy", env, **kwargs)` from a Zoo entry (overrides applied)."""
+    kwargs = {k: v for k, v in entry.items() if k not in ("policy", "n_timesteps")}
+    if isinstance(kwargs.get("train_freq"), list):
+        kwargs["train_freq"] = (int(kwargs["train_freq"][0]), str(kwargs["train_freq"][1]))
+    if "policy_kwargs" in kwargs:
+        kwargs["policy_kwargs"] = _policy_kwargs(kwargs["policy_kwargs"])
+    if "learning_rate" in kwargs:
+        kwargs["learning_rate"] = float(kwargs["learning_rate"])
+    return kwargs
+
+
+def make_env(env_id: str) -> Any:
+    """`gym.make(env_id)`, importing pybullet_envs_gymnasium first for the Bullet envs."""
+    import gymnasium as gym
+
+    if "Bullet" in env_id:
+        import pybullet_envs_gymnasium  # noqa: F401 - registers the Bullet envs
+
+    return gym.make(env_id)

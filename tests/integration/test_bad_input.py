@@ -1,0 +1,157 @@
+"""Bad input from the network is rejected with a reason, counted by kind, and the learner keeps running
+with everything it accepted. The bad peer here is a raw Zenoh session in the test process."""
+
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import pytest
+import zenoh
+from steady_shared.codec import decode, encode
+from steady_shared.keys import Keys
+from steady_shared.messages import ActorHello, BoxSpace, HelloReply, LearnerStatus, TransitionBatch
+from steady_shared.session import ZenohSettings, open_session
+
+from .conftest import Processes, endpoint, read_json, wait_exit, wait_until
+
+KEYS = Keys("test")
+OBS = BoxSpace.of(np.array([-1, -1, -8], np.float32), np.array([1, 1, 8], np.float32))  # Pendulum-v1
+ACT = BoxSpace.of(np.array([-2], np.float32), np.array([2], np.float32))
+
+
+def _hello(actor: str) -> bytes:
+    return encode(
+        ActorHello(
+            run_id="test",
+            actor_id=actor,
+            observation_space=OBS,
+            action_space=ACT,
+            control_hz=0.0,
+            exploration="gsde",
+            sde_sample_freq=0,
+            seed=0,
+        )
+    )
+
+
+def _batch(seq: int, actor: str = "raw", n: int = 8, obs_dim: int = 3) -> TransitionBatch:
+    return TransitionBatch(
+        run_id="test",
+        actor_id=actor,
+        seq=seq,
+        policy_version=-1,
+        observations=np.zeros((n, obs_dim), np.float32),
+        actions=np.zeros((n, 1), np.float32),
+        rewards=np.ones(n, np.float32),
+        next_observations=np.zeros((n, obs_dim), np.float32),
+        terminated=np.zeros(n, bool),
+        truncated=np.zeros(n, bool),
+    )
+
+
+def _ask_hello(session: zenoh.Session, payload: bytes) -> HelloReply:
+    for _ in range(300):  # the learner may still be starting
+        for reply in session.get(KEYS.hello(), payload=payload, timeout=2.0):
+            if reply.ok is not None:
+                return decode(reply.ok.payload.to_bytes(), expect=HelloReply)
+        time.sleep(0.1)
+    raise AssertionError("the learner never answered the hello")
+
+
+class StatusWatch:
+    def __init__(self, session: zenoh.Session) -> None:
+        self.latest: LearnerStatus | None = None
+        self.lock = threading.Lock()
+        self.sub = session.declare_subscriber(KEYS.learner_status(), self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        status = decode(sample.payload.to_bytes(), expect=LearnerStatus)
+        with self.lock:
+            self.latest = status
+
+    def counter(self, name: str) -> int:
+        with self.lock:
+            return self.latest.counters.get(name, 0) if self.latest else 0
+
+    def seq(self) -> int:
+        with self.lock:
+            return self.latest.seq if self.latest else -1
+
+
+@pytest.fixture
+def peer(processes: Processes) -> Iterator[zenoh.Session]:
+    session = open_session(ZenohSettings(connect=(endpoint(processes.port),), listen=("tcp/127.0.0.1:0",)))
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def test_every_kind_of_bad_input_is_rejected_and_counted(
+    processes: Processes, peer: zenoh.Session, tmp_path: Path
+) -> None:
+    run_dir = tmp_path / "run"
+    learner = processes.learner(
+        run_dir, "--max-message-bytes", "65536", "-p", "n_timesteps=100000", "--keep-running"
+    )
+    watch = StatusWatch(peer)
+
+    refused = _ask_hello(peer, b"\x93 not a hello")
+    assert not refused.accepted and "hello rejected" in refused.reason
+    assert _ask_hello(peer, _hello("raw")).accepted
+    wait_until(lambda: watch.seq() >= 0, 60, "learner status")
+
+    publisher = peer.declare_publisher(
+        KEYS.transitions("raw"), congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    ghost = peer.declare_publisher(
+        KEYS.transitions("ghost"), congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    nan = bytearray(encode(_batch(0)))
+    where = nan.find(np.ones(8, np.float32).tobytes())
+    nan[where : where + 4] = np.float32(np.nan).tobytes()
+    bad = {
+        "malformed": b"\xc1garbage",
+        "schema_version": msgpack.packb({"v": 2, "type": "transition_batch"}),
+        "shape": None,  # wrong observation size for this run: a space mismatch
+        "non_finite": bytes(nan),
+        "oversized": b"\x00" * 100_000,
+    }
+    publisher.put(encode(_batch(0)))
+    for payload in bad.values():
+        publisher.put(payload if payload is not None else encode(_batch(1, obs_dim=5)))
+    ghost.put(encode(_batch(0, actor="ghost")))
+    for seq in range(1, 5):
+        publisher.put(encode(_batch(seq)))
+
+    expected = {
+        "transport/rejected/malformed": 2,  # the garbage hello and the garbage batch
+        "transport/rejected/schema_version": 1,
+        "transport/rejected/space_mismatch": 1,
+        "transport/rejected/non_finite": 1,
+        "transport/rejected/oversized": 1,
+        "transport/rejected/unknown_actor": 1,
+        "transport/transitions": 5 * 8,
+    }
+    wait_until(lambda: all(watch.counter(k) >= v for k, v in expected.items()), 30, "the counters")
+    assert {k: watch.counter(k) for k in expected} == expected
+    assert watch.counter("transport/lost") == 0
+
+    # a real actor with other spaces is refused with the learner's reason and exits with code 2
+    stranger = processes.actor("stranger", env="MountainCarContinuous-v0")
+    assert wait_exit(stranger, 60) == 2
+    assert "differ from this run's" in stranger.log_path.read_text()
+
+    # the learner is still running and still accepts valid data
+    before = watch.seq()
+    publisher.put(encode(_batch(5)))
+    wait_until(lambda: watch.counter("transport/transitions") == 48 and watch.seq() > before, 30, "more data")
+    assert learner.returncode is None
+    learner.interrupt()
+    assert wait_exit(learner, 60) == 0
+    counters = read_json(run_dir / "summary.json")["counters"]
+    assert counters["transport/transitions"] == 48
+    assert counters["transport/rejected/space_mismatch"] == 2

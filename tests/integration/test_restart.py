@@ -1,0 +1,36 @@
+"""A killed learner restarts from its checkpoint; its actor keeps acting, waits, and carries on."""
+
+import signal
+from pathlib import Path
+
+from .conftest import Processes, read_json, wait_exit, wait_until
+
+
+def test_killed_learner_resumes_from_its_checkpoint(processes: Processes, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    args = ["-p", "n_timesteps=1200", "--checkpoint-every-steps", "200", "--publish-every-updates", "32"]
+    first = processes.learner(run_dir, *args, name="learner-1")
+    actor = processes.actor("a0", "--control-hz", "150")
+    state_file = run_dir / "checkpoint" / "state.json"
+    wait_until(
+        lambda: state_file.exists() and read_json(state_file)["num_timesteps"] >= 400, 60, "a checkpoint"
+    )
+    first.process.send_signal(signal.SIGKILL)
+    first.process.wait(timeout=10)
+    at_kill = read_json(state_file)
+
+    second = processes.learner(run_dir, *args, name="learner-2")
+    assert wait_exit(second, 120) == 0
+    assert wait_exit(actor, 30) == 0
+
+    log = second.log_path.read_text()
+    assert f"resumed run test at {at_kill['num_timesteps']} steps" in log
+    summary = read_json(run_dir / "summary.json")
+    assert summary["num_timesteps"] == 1200
+    assert summary["weights_version"] > at_kill["weights_version"]
+    sent = read_json(tmp_path / "a0.json")
+    # every batch number is accounted for: received by the new learner, or counted lost with the old one
+    assert summary["actors"]["a0"]["next_seq"] == sent["sent_batches"]
+    versions = sent["weights_versions_installed"]
+    assert versions == sorted(set(versions))
+    assert any(v > at_kill["weights_version"] for v in versions)

@@ -1,0 +1,90 @@
+"""`steady-local` starts a learner and actors, shows progress, and stops cleanly on Ctrl-C."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+TINY = [
+    "-p",
+    "policy_kwargs=dict(net_arch=[16, 16])",
+    "-p",
+    "buffer_size=5000",
+    "-p",
+    "batch_size=32",
+    "-p",
+    "learning_starts=100",
+    "--torch-threads",
+    "1",
+]
+
+
+def _launch(tmp_path: Path, run_id: str, *args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "steady_launcher.main",
+            "--run-id",
+            run_id,
+            "--runs-dir",
+            str(tmp_path),
+            *TINY,
+            *args,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
+            try:
+                cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if text in cmdline:
+                found.append(int(entry.name))
+    return found
+
+
+def test_short_run_trains_and_summarises(tmp_path: Path) -> None:
+    launcher = _launch(tmp_path, "short", "--actors", "2", "--total-timesteps", "500", "--control-hz", "200")
+    output, _ = launcher.communicate(timeout=180)
+    assert launcher.returncode == 0, output
+    assert "training budget done" in output
+    assert "learner: 500 steps" in output and "lost 0, duplicates 0, rejected 0" in output
+    assert "actor-0:" in output and "actor-1:" in output
+    assert (tmp_path / "short" / "checkpoint" / "model.zip").is_file()
+    assert "steps " in output  # at least one live progress line
+
+
+def test_ctrl_c_stops_everything_and_leaves_a_checkpoint(tmp_path: Path) -> None:
+    launcher = _launch(
+        tmp_path, "interrupted", "--actors", "2", "--total-timesteps", "100000", "--control-hz", "100"
+    )
+    state = tmp_path / "interrupted" / "actor-0.json"
+    logs = tmp_path / "interrupted" / "processes"
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        if (logs / "learner.log").exists() and "actor actor-1 joined" in (logs / "learner.log").read_text():
+            break
+        time.sleep(0.2)
+    else:
+        launcher.kill()
+        raise AssertionError(f"actors never joined:\n{launcher.communicate()[0]}")
+    time.sleep(2.0)  # let it train a little
+    assert len(_processes_mentioning("interrupted")) >= 3
+    launcher.send_signal(signal.SIGINT)
+    output, _ = launcher.communicate(timeout=90)
+    assert launcher.returncode == 130, output
+    assert "stopped by Ctrl-C" in output
+    assert _processes_mentioning("interrupted") == []
+    assert (tmp_path / "interrupted" / "checkpoint" / "model.zip").is_file()
+    assert state.is_file()  # actors wrote their summaries on the way out
