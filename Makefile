@@ -19,9 +19,11 @@ $(STAMP): $(SOURCES)
 	$(BIN)/python -m pip install --quiet $(PACKAGES) -r requirements-dev.txt
 	touch $(STAMP)
 
-# A short real training run: one learner and two actors on Pendulum-v1 over an embedded Zenoh peer.
+# A short real training run: one learner and two actors on Pendulum-v1 over an embedded Zenoh peer,
+# each actor at a fixed 50 Hz, 6000 steps in all (about two minutes on two cores).
 demo: setup
-	$(BIN)/steady-local --env Pendulum-v1 --actors 2 --total-timesteps 4000 --control-hz 0
+	$(BIN)/steady-local --env Pendulum-v1 --hyperparams configs/sac.yml --hyperparams-entry Pendulum-demo \
+		--actors 2 --control-hz 50
 
 lint: setup
 	$(BIN)/ruff check .

@@ -245,10 +245,7 @@ class Parity:
             return read_json(result_path)
         job_dir.mkdir(parents=True, exist_ok=True)
         print(f"[{time.strftime('%H:%M:%S')}] start {job.name}", flush=True)
-        if job.system == "sb3":
-            result = self._sb3(job, job_dir)
-        else:
-            result = self._steady(job, job_dir)
+        result = self._sb3(job, job_dir) if job.system == "sb3" else self._steady(job, job_dir)
         eval_result = _worker(
             [
                 "--worker",
@@ -499,8 +496,9 @@ def main(argv: list[str] | None = None) -> None:
     args.out = args.out or RESULTS / f"parity-{args.env}"
     parity = Parity(args)
     print(f"machine: {machine_line()}", flush=True)
+    learning_starts = parity.entry(modes[0]).get("learning_starts", 100)
     print(
-        f"{args.env}: budget {args.budget} steps, learning_starts {parity.entry(modes[0]).get('learning_starts', 100)}, "
+        f"{args.env}: budget {args.budget} steps, learning_starts {learning_starts}, "
         f"modes {modes}, seeds {seeds}, {args.jobs} jobs at once, out {args.out}",
         flush=True,
     )

@@ -42,7 +42,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--control-hz", type=float, default=0.0, help="Each actor's control rate (0: free).")
     parser.add_argument("--run-id", default=None, help="Default: {env}__{seed}__{time}.")
     parser.add_argument("--runs-dir", type=Path, default=Path("runs"))
-    parser.add_argument("--hyperparams", default=None, metavar="YAML")
+    parser.add_argument(
+        "--hyperparams", default=None, metavar="YAML", help="RL Zoo style hyperparameter file."
+    )
+    parser.add_argument(
+        "--hyperparams-entry", default=None, help="Entry of that file to use (default: --env)."
+    )
     parser.add_argument("-p", "--param", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--train-mode", choices=("ratio", "episodic"), default="ratio")
     parser.add_argument(
@@ -81,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
         str(args.torch_threads),
     ]
     if args.hyperparams:
-        learner_args += ["--hyperparams", args.hyperparams, "--env-id", args.env]
+        learner_args += ["--hyperparams", args.hyperparams, "--env-id", args.hyperparams_entry or args.env]
     for override in args.param:
         learner_args += ["-p", override]
     if args.total_timesteps:
@@ -165,6 +170,12 @@ def print_summary(run_dir: Path, interrupted: bool) -> None:
         f"lost {counters.get('transport/lost', 0)}, duplicates {counters.get('transport/duplicates', 0)}, "
         f"rejected {counters.get('transport/rejected', 0)}, {learner['wall_s']:.0f} s"
     )
+    metrics = learner.get("metrics", {})
+    if "rollout/ep_rew_last10" in metrics:
+        print(
+            f"last 10 training episodes: return {metrics['rollout/ep_rew_last10']:.1f}, "
+            f"continuity cost {metrics['rollout/continuity_cost_last10']:.2f}"
+        )
     for actor_file in sorted(run_dir.glob("actor-*.json")):
         actor = json.loads(actor_file.read_text())
         print(

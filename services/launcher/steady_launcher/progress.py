@@ -45,11 +45,11 @@ class ProgressView:
         if status is None:
             return "waiting for the learner..."
         metrics = status.metrics
-        ret = metrics.get("rollout/ep_rew_mean", math.nan)
-        cost = metrics.get("rollout/continuity_cost", math.nan)
+        ret = metrics.get("rollout/ep_rew_last10", math.nan)
+        cost = metrics.get("rollout/continuity_cost_last10", math.nan)
         return (
             f"steps {status.num_timesteps}/{status.total_timesteps} | episodes {status.episodes} | "
-            f"return {ret:.1f} | continuity {cost:.3f} | {self.steps_per_s():.0f} steps/s | "
+            f"return (last 10) {ret:.1f} | continuity cost {cost:.2f} | {self.steps_per_s():.0f} steps/s | "
             f"updates {status.n_updates} | weights v{status.weights_version} | "
             f"lost {status.counters.get('transport/lost', 0)}"
         )

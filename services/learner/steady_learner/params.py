@@ -293,7 +293,12 @@ def load_params(path: str | None, overrides: list[str], env_id: str | None = Non
             raise ParamsError(f"cannot read hyperparameters from {path}: {error}") from None
         if not isinstance(loaded, dict):
             raise ParamsError(f"{path}: expected a mapping of hyperparameters")
-        if env_id and env_id in loaded and isinstance(loaded[env_id], dict):
+        is_zoo_file = bool(loaded) and all(isinstance(v, dict) for v in loaded.values())
+        if is_zoo_file:
+            if env_id not in loaded:
+                raise ParamsError(
+                    f"{path} has no entry {env_id!r}; its entries are: {', '.join(map(str, loaded))}"
+                )
             loaded = loaded[env_id]
         raw.update(loaded)
     for text in overrides:

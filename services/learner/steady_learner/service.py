@@ -61,6 +61,7 @@ class LearnerSummary:
     checkpoint: str | None
     counters: dict[str, int]
     actors: dict[str, dict[str, int]]
+    metrics: dict[str, float]
     wall_s: float
 
 
@@ -207,6 +208,7 @@ class Learner:
             checkpoint=str(path) if path else None,
             counters=dict(self.ingest.counters),
             actors=self.ingest.sequence_state(),
+            metrics=self._metrics(),
             wall_s=time.monotonic() - started,
         )
         (self.settings.run_dir / "summary.json").write_text(json.dumps(asdict(summary), indent=2))
@@ -460,6 +462,10 @@ class Learner:
         metrics: dict[str, float] = {"learner/owed_updates": float(self.schedule.owed)}
         if reports:
             metrics["rollout/ep_rew_mean"] = float(np.mean([r.episode_return for r in reports]))
+            metrics["rollout/ep_rew_last10"] = float(np.mean([r.episode_return for r in reports[-10:]]))
+            metrics["rollout/continuity_cost_last10"] = float(
+                np.mean([r.continuity_cost for r in reports[-10:]])
+            )
             metrics["rollout/continuity_cost"] = float(np.mean([r.continuity_cost for r in reports]))
             metrics["actor/achieved_hz"] = float(np.mean([r.achieved_hz for r in reports]))
             metrics["actor/jitter_p99_ms"] = float(np.max([r.jitter_p99_ms for r in reports]))
