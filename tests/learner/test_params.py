@@ -87,5 +87,5 @@ def test_load_params_picks_the_env_entry_and_applies_overrides(tmp_path: Path) -
 def test_a_zoo_file_without_the_entry_lists_its_entries(tmp_path: Path) -> None:
     path = tmp_path / "sac.yml"
     path.write_text("Pendulum-v1:\n  n_timesteps: 20000\nOther-v0:\n  tau: 0.5\n")
-    with pytest.raises(ParamsError, match="no entry 'Missing-v0'.*Pendulum-v1, Other-v0"):
+    with pytest.raises(ParamsError, match=r"no entry 'Missing-v0'.*Pendulum-v1, Other-v0"):
         load_params(str(path), [], env_id="Missing-v0")
