@@ -1,0 +1,57 @@
+"""`steady-router`: a Zenoh router for deployments with several machines (and for compose).
+
+zenoh-python opens a session in router mode, which routes like `zenohd`, so robots and learner need
+only this package. Robots and learner then connect to it in client or peer mode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+from types import FrameType
+
+from .session import ZenohSettings, open_session
+
+log = logging.getLogger("steady_router")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="steady-router", description=__doc__.splitlines()[0] if __doc__ else ""
+    )
+    parser.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="Endpoint to listen on (default tcp/0.0.0.0:7447).",
+    )
+    parser.add_argument("--config", default=None, metavar="FILE", help="A json5 Zenoh config (TLS, ACL...).")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s router %(levelname)s %(message)s")
+    try:
+        settings = ZenohSettings(
+            mode="router", listen=tuple(args.listen or ["tcp/0.0.0.0:7447"]), config_file=args.config
+        )
+    except ValueError as error:
+        parser.error(str(error))
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    session = open_session(settings)
+    try:
+        log.info("routing on %s", ", ".join(settings.listen))
+        stop.wait()
+    finally:
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
