@@ -124,6 +124,7 @@ def test_every_kind_of_bad_input_is_rejected_and_counted(
     for payload in bad.values():
         publisher.put(payload if payload is not None else encode(_batch(1, obs_dim=5)))
     ghost.put(encode(_batch(0, actor="ghost")))
+    ghost.put(encode(_batch(0, actor="raw")))  # raw's data on another actor's key
     for seq in range(1, 5):
         publisher.put(encode(_batch(seq)))
 
@@ -134,6 +135,7 @@ def test_every_kind_of_bad_input_is_rejected_and_counted(
         "transport/rejected/non_finite": 1,
         "transport/rejected/oversized": 1,
         "transport/rejected/unknown_actor": 1,
+        "transport/rejected/key_mismatch": 1,
         "transport/transitions": 5 * 8,
     }
     wait_until(lambda: all(watch.counter(k) >= v for k, v in expected.items()), 30, "the counters")

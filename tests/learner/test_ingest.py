@@ -157,3 +157,10 @@ def test_restored_sequence_accounting_applies_at_hello() -> None:
     ingest.admit(hello())
     assert ingest.accept_batch(batch(12)) is not None
     assert ingest.counters["transport/lost"] == 2
+
+
+def test_a_batch_must_arrive_on_its_own_actors_key(ingest: Ingest) -> None:
+    assert ingest.admit(hello("a1"))[1] == ""
+    assert ingest.accept_batch(batch(0, actor="a1"), key_actor="a0") is None
+    assert ingest.counters["transport/rejected/key_mismatch"] == 1
+    assert ingest.accept_batch(batch(0, actor="a1"), key_actor="a1") is not None

@@ -89,14 +89,18 @@ class Ingest:
         return hello, ""
 
     # -- data ------------------------------------------------------------------------------------
-    def accept_batch(self, payload: bytes) -> TransitionBatch | None:
-        """The batch if it is valid, new and from an admitted actor; otherwise None (counted)."""
+    def accept_batch(self, payload: bytes, key_actor: str | None = None) -> TransitionBatch | None:
+        """The batch if it is valid, new and from an admitted actor; otherwise None (counted).
+        `key_actor` is the actor named by the key it arrived on, which must match the payload's."""
         try:
             batch = decode(payload, max_bytes=self.max_message_bytes, expect=TransitionBatch)
         except ProtocolError as error:
             self._reject(error.kind, f"transition batch rejected: {error}")
             return None
         if not isinstance(batch, TransitionBatch):
+            return None
+        if key_actor is not None and key_actor != batch.actor_id:
+            self._reject("key_mismatch", f"batch of actor {batch.actor_id!r} arrived on {key_actor!r}'s key")
             return None
         record = self._record_for(batch.run_id, batch.actor_id, "transition batch")
         if record is None or self.observation_space is None or self.action_space is None:
@@ -113,7 +117,7 @@ class Ingest:
         self.counters["transport/batches"] += 1
         return batch
 
-    def accept_report(self, payload: bytes) -> EpisodeReport | None:
+    def accept_report(self, payload: bytes, key_actor: str | None = None) -> EpisodeReport | None:
         """The episode report if it is valid and from an admitted actor; otherwise None (counted)."""
         try:
             report = decode(payload, max_bytes=self.max_message_bytes, expect=EpisodeReport)
@@ -121,6 +125,11 @@ class Ingest:
             self._reject(error.kind, f"episode report rejected: {error}")
             return None
         if not isinstance(report, EpisodeReport):
+            return None
+        if key_actor is not None and key_actor != report.actor_id:
+            self._reject(
+                "key_mismatch", f"report of actor {report.actor_id!r} arrived on {key_actor!r}'s key"
+            )
             return None
         record = self._record_for(report.run_id, report.actor_id, "episode report")
         if record is None:

@@ -281,7 +281,7 @@ class Learner:
                 if sample is None:
                     break
                 busy = True
-                batch = self.ingest.accept_batch(sample.payload.to_bytes())
+                batch = self.ingest.accept_batch(sample.payload.to_bytes(), self._key_actor(sample))
                 if batch is not None:
                     self._accepted.put((batch, self.ingest.episode_steps(batch)))
             for _ in range(64):
@@ -289,11 +289,17 @@ class Learner:
                 if sample is None:
                     break
                 busy = True
-                report = self.ingest.accept_report(sample.payload.to_bytes())
+                report = self.ingest.accept_report(sample.payload.to_bytes(), self._key_actor(sample))
                 if report is not None:
                     self._reports.put(report)
             if not busy:
                 time.sleep(0.0005)
+
+    def _key_actor(self, sample: zenoh.Sample) -> str:
+        try:
+            return self.keys.actor_from_key(str(sample.key_expr))
+        except ValueError:
+            return ""  # a key the subscription matched but that names no valid actor: never a match
 
     def _answer(self, kind: str, query: Any) -> None:
         try:
