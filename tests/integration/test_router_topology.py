@@ -1,4 +1,5 @@
-"""The compose topology as local processes: a steady-router, and learner and actor as Zenoh clients."""
+"""The compose topology as local processes: a steady-router, and learner and actor as Zenoh clients
+(the actor also runs a deterministic evaluation episode after each training episode)."""
 
 from pathlib import Path
 
@@ -61,3 +62,4 @@ def test_training_through_a_router_with_client_sessions(processes: Processes, tm
     summary = read_json(run_dir / "summary.json")
     assert summary["num_timesteps"] == 300
     assert summary["counters"]["transport/transitions"] == read_json(tmp_path / "a0.json")["sent_transitions"]
+    assert "eval/return" in summary["metrics"]  # the deterministic evaluation episode reached the learner

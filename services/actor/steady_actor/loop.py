@@ -209,8 +209,8 @@ class ControlLoop:
             self._await_fresh_weights()
 
     def _choose(self, obs: np.ndarray, step: int, deterministic: bool) -> np.ndarray:
-        if self.settings.swap_at == "immediate" or self.policy is None:
-            self._swap()
+        if self.settings.swap_at == "immediate" or self.warming_up:
+            self._swap()  # while warming up there is no smooth noise to disturb: take weights at once
         policy = self.policy
         if deterministic and policy is not None:
             return policy.act(obs, None)

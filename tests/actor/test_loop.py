@@ -1,0 +1,161 @@
+"""The control loop with a real (unconnected) Zenoh session: weights take effect at the configured
+swap point, the exploration matrix changes exactly at the schedule's steps, evaluation is mu(s)."""
+
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import zenoh
+from steady_actor.link import ActorLink
+from steady_actor.loop import ControlLoop, LoopSettings
+from steady_shared.codec import encode
+from steady_shared.messages import ActorHello, BoxSpace, HelloReply, PolicyWeights
+from steady_shared.policy import PolicyConfig
+from steady_shared.session import ZenohSettings, open_session
+
+EPISODE = 12
+
+
+def _weights(version: int, num_timesteps: int = 0) -> bytes:
+    rng = np.random.default_rng(version)
+    arrays = {
+        "latent.0.weight": rng.normal(size=(8, 3)).astype(np.float32),
+        "latent.0.bias": rng.normal(size=8).astype(np.float32),
+        "mu.weight": rng.normal(size=(1, 8)).astype(np.float32),
+        "mu.bias": np.zeros(1, np.float32),
+        "log_std": np.full((8, 1), -1.0, np.float32),
+    }
+    config = PolicyConfig(activation="relu", clip_mean=2.0, use_expln=False, full_std=True, net_arch=[8])
+    return encode(
+        PolicyWeights(
+            run_id="run",
+            version=version,
+            num_timesteps=num_timesteps,
+            n_updates=0,
+            arrays=arrays,
+            config=config.to_dict(),
+        )
+    )
+
+
+class Recorder(gym.Wrapper[Any, Any, Any, Any]):
+    """Records, per step, the weights version and the exploration matrix the loop used; can inject
+    new weights at a given global step, as the receiver thread would."""
+
+    def __init__(self, env: gym.Env[Any, Any]) -> None:
+        super().__init__(env)
+        self.loop: ControlLoop | None = None
+        self.inject: dict[int, bytes] = {}
+        self.steps: list[tuple[int, int, np.ndarray | None]] = []
+        self.actions: list[np.ndarray] = []
+
+    def step(self, action: Any) -> Any:
+        loop = self.loop
+        assert loop is not None and loop.weights is not None
+        theta = (
+            loop.noise.exploration_matrix if loop.noise is not None and loop.noise.resample_count else None
+        )
+        self.steps.append((len(self.steps), loop.weights.version, theta))
+        self.actions.append(np.array(action))
+        if len(self.steps) in self.inject:
+            loop.link._store_weights(self.inject[len(self.steps)])
+        return self.env.step(action)
+
+
+@pytest.fixture
+def session() -> Iterator[zenoh.Session]:
+    session = open_session(ZenohSettings(listen=("tcp/127.0.0.1:0",)))
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def _loop(
+    session: zenoh.Session, settings: LoopSettings, sde_sample_freq: int = 4, learning_starts: int = 0
+) -> tuple[ControlLoop, Recorder]:
+    env = Recorder(gym.wrappers.TimeLimit(gym.make("Pendulum-v1").unwrapped, EPISODE))
+    space = env.observation_space
+    assert isinstance(space, gym.spaces.Box)
+    box = BoxSpace.of(space.low, space.high)
+    hello = ActorHello(
+        run_id="run",
+        actor_id="a0",
+        observation_space=box,
+        action_space=BoxSpace.of([-2.0], [2.0]),
+        control_hz=0.0,
+        exploration="gsde",
+        sde_sample_freq=0,
+        seed=0,
+    )
+    link = ActorLink(
+        session,
+        hello,
+        queue_capacity=64,
+        action_low=np.array([-2.0], np.float32),
+        action_high=np.array([2.0], np.float32),
+    )
+    reply = HelloReply(
+        run_id="run",
+        actor_id="a0",
+        accepted=True,
+        reason="",
+        weights_version=0,
+        learning_starts=learning_starts,
+        use_sde_at_warmup=False,
+        sde_sample_freq=sde_sample_freq,
+    )
+    link._store_weights(_weights(0))
+    loop = ControlLoop(env, link, reply, settings, stop=threading.Event())
+    env.loop = loop
+    return loop, env
+
+
+@pytest.mark.parametrize(
+    ("swap_at", "first_step_with_v1"), [("immediate", 6), ("resample", 8), ("episode", 12)]
+)
+def test_new_weights_take_effect_at_the_configured_point(
+    session: zenoh.Session, swap_at: str, first_step_with_v1: int
+) -> None:
+    loop, env = _loop(session, LoopSettings(swap_at=swap_at, max_episodes=2))
+    env.inject[6] = _weights(1)  # arrives during step 5 (0-based), resample every 4 steps
+    loop.run()
+    versions = [version for _, version, _ in env.steps]
+    assert versions.index(1) == first_step_with_v1
+    assert loop.summary()["weights_versions_installed"] == [0, 1]
+    loop.link.close(flush_timeout_s=0)
+
+
+@pytest.mark.parametrize("n", [1, 3, 5, -1])
+def test_matrix_changes_exactly_on_schedule(session: zenoh.Session, n: int) -> None:
+    loop, env = _loop(session, LoopSettings(max_episodes=2), sde_sample_freq=n)
+    loop.run()
+    for step, _, theta in env.steps[1:]:
+        previous = env.steps[step - 1][2]
+        in_episode = step % EPISODE
+        expect_new = in_episode == 0 or (n > 0 and in_episode % n == 0)
+        assert (theta is not previous) == expect_new, (n, step)
+    loop.link.close(flush_timeout_s=0)
+
+
+def test_warm_up_is_uniform_then_gsde(session: zenoh.Session) -> None:
+    loop, env = _loop(session, LoopSettings(max_episodes=1), learning_starts=100)
+    env.inject[4] = _weights(
+        1, num_timesteps=150
+    )  # arrives during step 3: the learner passed learning_starts
+    loop.run()
+    assert all(theta is None for _, _, theta in env.steps[:4])  # uniform random actions
+    assert all(theta is not None for _, _, theta in env.steps[4:])  # gSDE from the very next step
+    assert env.steps[4][1] == 1
+    loop.link.close(flush_timeout_s=0)
+
+
+def test_evaluation_episodes_act_with_mu_only(session: zenoh.Session) -> None:
+    loop, env = _loop(session, LoopSettings(max_episodes=1, eval_every_episodes=1, eval_episodes=1))
+    loop.run()
+    assert len(env.actions) == 2 * EPISODE
+    assert loop.steps_total == EPISODE  # evaluation steps are not training data
+    loop.link.close(flush_timeout_s=0)
