@@ -9,53 +9,19 @@ from .conftest import Processes, endpoint, read_json, wait_exit
 
 
 def test_training_through_a_router_with_client_sessions(processes: Processes, tmp_path: Path) -> None:
-    router = start(
-        "router", "steady_shared.router", ["--listen", endpoint(processes.port)], tmp_path / "logs"
-    )
+    logs, router_endpoint = tmp_path / "logs", endpoint(processes.port)
+    router = start("router", "steady_shared.router", ["--listen", router_endpoint], logs)
     processes.children.append(router)
+    client = ["--zenoh-mode", "client", "--zenoh-connect", router_endpoint]
     run_dir = tmp_path / "run"
-    learner = start(
-        "learner",
-        "steady_learner.main",
-        [
-            "--run-id",
-            "test",
-            "--run-dir",
-            str(run_dir),
-            "--zenoh-mode",
-            "client",
-            "--zenoh-connect",
-            endpoint(processes.port),
-            "--torch-threads",
-            "1",
-            "-p",
-            "policy_kwargs=dict(net_arch=[16])",
-            "-p",
-            "learning_starts=50",
-            "-p",
-            "n_timesteps=300",
-        ],
-        tmp_path / "logs",
+    learner_args = "--run-id test --torch-threads 1 -p learning_starts=50 -p n_timesteps=300".split()
+    learner_args += ["-p", "policy_kwargs=dict(net_arch=[16])", "--run-dir", str(run_dir), *client]
+    learner = start("learner", "steady_learner.main", learner_args, logs)
+    actor_args = (
+        "--run-id test --actor-id a0 --env Pendulum-v1 --eval-every-episodes 1 --eval-episodes 1".split()
     )
-    actor = start(
-        "a0",
-        "steady_actor.main",
-        [
-            "--run-id",
-            "test",
-            "--actor-id",
-            "a0",
-            "--env",
-            "Pendulum-v1",
-            "--zenoh-mode",
-            "client",
-            "--zenoh-connect",
-            endpoint(processes.port),
-            "--summary-file",
-            str(tmp_path / "a0.json"),
-        ],
-        tmp_path / "logs",
-    )
+    actor_args += ["--summary-file", str(tmp_path / "a0.json"), *client]
+    actor = start("a0", "steady_actor.main", actor_args, logs)
     processes.children += [learner, actor]
     assert wait_exit(learner, 120) == 0
     assert wait_exit(actor, 30) == 0
