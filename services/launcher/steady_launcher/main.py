@@ -61,6 +61,47 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def flags(**values: object) -> list[str]:
+    """`--name value` pairs for a child's command line (underscores become dashes)."""
+    return [part for name, value in values.items() for part in (f"--{name.replace('_', '-')}", str(value))]
+
+
+def learner_command(args: argparse.Namespace, run_id: str, run_dir: Path, endpoint: str) -> list[str]:
+    command = flags(
+        run_id=run_id,
+        run_dir=run_dir,
+        zenoh_listen=endpoint,
+        train_mode=args.train_mode,
+        seed=args.seed,
+        torch_threads=args.torch_threads,
+    )
+    if args.hyperparams:
+        command += flags(hyperparams=args.hyperparams, env_id=args.hyperparams_entry or args.env)
+    for override in args.param:
+        command += ["-p", override]
+    if args.total_timesteps:
+        command += ["-p", f"n_timesteps={args.total_timesteps}"]
+    return command
+
+
+def actor_command(
+    args: argparse.Namespace, run_id: str, run_dir: Path, endpoint: str, index: int
+) -> list[str]:
+    actor_id = f"actor-{index}"
+    command = flags(
+        run_id=run_id,
+        actor_id=actor_id,
+        env=args.env,
+        zenoh_connect=endpoint,
+        zenoh_listen="tcp/127.0.0.1:0",
+        seed=args.seed * 1000 + index + 1,
+        control_hz=args.control_hz,
+        summary_file=run_dir / f"{actor_id}.json",
+        eval_every_episodes=args.eval_every_episodes,
+    )
+    return [*command, "--sync-at-reset"] if args.sync_at_reset else command
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -69,64 +110,22 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--actors must be >= 1")
     run_id = args.run_id or f"{args.env.replace(':', '.').replace('/', '.')}__{args.seed}__{int(time.time())}"
     run_dir = args.runs_dir / run_id
-    port = args.port or free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    learner_args = [
-        "--run-id",
-        run_id,
-        "--run-dir",
-        str(run_dir),
-        "--zenoh-listen",
-        endpoint,
-        "--train-mode",
-        args.train_mode,
-        "--seed",
-        str(args.seed),
-        "--torch-threads",
-        str(args.torch_threads),
-    ]
-    if args.hyperparams:
-        learner_args += ["--hyperparams", args.hyperparams, "--env-id", args.hyperparams_entry or args.env]
-    for override in args.param:
-        learner_args += ["-p", override]
-    if args.total_timesteps:
-        learner_args += ["-p", f"n_timesteps={args.total_timesteps}"]
-    print(f"run {run_id}: learner + {args.actors} actor(s) on {args.env}, outputs in {run_dir}", flush=True)
-    learner = start("learner", "steady_learner.main", learner_args, run_dir / "processes")
-    actors: list[Child] = []
-    for index in range(args.actors):
-        actor_id = f"actor-{index}"
-        actor_args = [
-            "--run-id",
-            run_id,
-            "--actor-id",
-            actor_id,
-            "--env",
-            args.env,
-            "--zenoh-connect",
-            endpoint,
-            "--zenoh-listen",
-            "tcp/127.0.0.1:0",
-            "--seed",
-            str(args.seed * 1000 + index + 1),
-            "--control-hz",
-            str(args.control_hz),
-            "--summary-file",
-            str(run_dir / f"{actor_id}.json"),
-            "--eval-every-episodes",
-            str(args.eval_every_episodes),
-        ]
-        if args.sync_at_reset:
-            actor_args.append("--sync-at-reset")
-        actors.append(start(actor_id, "steady_actor.main", actor_args, run_dir / "processes"))
+    endpoint = f"tcp/127.0.0.1:{args.port or free_port()}"
     interrupted = False
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         nonlocal interrupted
         interrupted = True
 
-    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGINT, on_signal)  # before any child starts: none may be orphaned
     signal.signal(signal.SIGTERM, on_signal)
+    print(f"run {run_id}: learner + {args.actors} actor(s) on {args.env}, outputs in {run_dir}", flush=True)
+    logs = run_dir / "processes"
+    learner = start("learner", "steady_learner.main", learner_command(args, run_id, run_dir, endpoint), logs)
+    actors = [
+        start(f"actor-{i}", "steady_actor.main", actor_command(args, run_id, run_dir, endpoint, i), logs)
+        for i in range(args.actors)
+    ]
     session = open_session(ZenohSettings(connect=(endpoint,), listen=("tcp/127.0.0.1:0",)))
     view = ProgressView(session, run_id)
     failed: Child | None = None
