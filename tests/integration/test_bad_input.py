@@ -113,7 +113,11 @@ def test_every_kind_of_bad_input_is_rejected_and_counted(
     nan = bytearray(encode(_batch(0)))
     where = nan.find(np.ones(8, np.float32).tobytes())
     nan[where : where + 4] = np.float32(np.nan).tobytes()
+    wrong_dtype = msgpack.unpackb(encode(_batch(1)), raw=False)
+    rewards = wrong_dtype["rewards"]
+    rewards.update(dtype="<f8", data=np.ones(8, "<f8").tobytes())
     bad = {
+        "dtype": msgpack.packb(wrong_dtype, use_bin_type=True),
         "malformed": b"\xc1garbage",
         "schema_version": msgpack.packb({"v": 2, "type": "transition_batch"}),
         "shape": None,  # wrong observation size for this run: a space mismatch
@@ -131,6 +135,7 @@ def test_every_kind_of_bad_input_is_rejected_and_counted(
     expected = {
         "transport/rejected/malformed": 2,  # the garbage hello and the garbage batch
         "transport/rejected/schema_version": 1,
+        "transport/rejected/dtype": 1,
         "transport/rejected/space_mismatch": 1,
         "transport/rejected/non_finite": 1,
         "transport/rejected/oversized": 1,

@@ -14,12 +14,30 @@ def test_training_through_a_router_with_client_sessions(processes: Processes, tm
     processes.children.append(router)
     client = ["--zenoh-mode", "client", "--zenoh-connect", router_endpoint]
     run_dir = tmp_path / "run"
-    learner_args = "--run-id test --torch-threads 1 -p learning_starts=50 -p n_timesteps=300".split()
+    learner_args = [
+        "--run-id",
+        "test",
+        "--torch-threads",
+        "1",
+        "-p",
+        "learning_starts=50",
+        "-p",
+        "n_timesteps=300",
+    ]
     learner_args += ["-p", "policy_kwargs=dict(net_arch=[16])", "--run-dir", str(run_dir), *client]
     learner = start("learner", "steady_learner.main", learner_args, logs)
-    actor_args = (
-        "--run-id test --actor-id a0 --env Pendulum-v1 --eval-every-episodes 1 --eval-episodes 1".split()
-    )
+    actor_args = [
+        "--run-id",
+        "test",
+        "--actor-id",
+        "a0",
+        "--env",
+        "Pendulum-v1",
+        "--eval-every-episodes",
+        "1",
+        "--eval-episodes",
+        "1",
+    ]
     actor_args += ["--summary-file", str(tmp_path / "a0.json"), *client]
     actor = start("a0", "steady_actor.main", actor_args, logs)
     processes.children += [learner, actor]
