@@ -126,7 +126,10 @@ class Learner:
         self._commands = session.declare_publisher(
             keys.commands(), congestion_control=zenoh.CongestionControl.BLOCK
         )
-        self._status = session.declare_publisher(keys.learner_status())
+        # status is "latest wins" monitoring: DROP, so a slow monitor never holds up training
+        self._status = session.declare_publisher(
+            keys.learner_status(), congestion_control=zenoh.CongestionControl.DROP
+        )
         self._publisher = WeightsPublisher(
             self.settings.run_id, weights_pub, last_version=self.state.weights_version
         )
@@ -194,6 +197,10 @@ class Learner:
     def _finish(self, started: float) -> LearnerSummary:
         path: Path | None = None
         if self.model is not None:
+            # batches accepted but not yet written (an interrupt, or the last grace period) go in too:
+            # nothing accepted is lost from the checkpoint
+            while not self._accepted.empty():
+                self._drain(wait_s=0.0)
             if self._publisher is not None:
                 self._publish()
             self._send_status()
