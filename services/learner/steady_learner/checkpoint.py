@@ -18,6 +18,7 @@ from stable_baselines3 import SAC
 MODEL = "model.zip"
 BUFFER = "replay_buffer.pkl"
 STATE = "state.json"
+PUBLISHED = "published_version"
 
 
 @dataclass
@@ -60,6 +61,23 @@ def load_state(directory: Path) -> LearnerState:
         return LearnerState(**raw)
     except (OSError, ValueError, TypeError) as error:
         raise ValueError(f"checkpoint state {directory / STATE} is unreadable: {error}") from None
+
+
+def record_published(directory: Path, version: int) -> None:
+    """Note the newest published weights version (on every publish, not just at checkpoints), so a
+    restarted learner never reuses a version number that actors already installed."""
+    directory.mkdir(parents=True, exist_ok=True)
+    tmp = directory / f".tmp-{PUBLISHED}"
+    tmp.write_text(str(version), encoding="utf-8")
+    os.replace(tmp, directory / PUBLISHED)
+
+
+def last_published(directory: Path) -> int:
+    """The newest version ever published in this run (-1 if none was recorded)."""
+    try:
+        return int((directory / PUBLISHED).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return -1
 
 
 def restore_buffer(directory: Path, model: SAC) -> None:

@@ -243,6 +243,7 @@ class Learner:
     def _restore(self) -> None:
         directory = self.settings.checkpoint_dir
         self.state = checkpoint.load_state(directory)
+        self.state.weights_version = max(self.state.weights_version, checkpoint.last_published(directory))
         obs_space, act_space = model_spaces(directory / checkpoint.MODEL)
         self.ingest.fix_spaces(obs_space, act_space)
         self.ingest.restore(self.state.sequences)
@@ -423,6 +424,7 @@ class Learner:
     def _publish(self) -> None:
         assert self._publisher is not None and self.model is not None
         self.state.weights_version = self._publisher.publish(self.model)
+        checkpoint.record_published(self.settings.checkpoint_dir, self.state.weights_version)
         self._updates_since_publish = 0
         self._episode_pending_publish = False
         self._last_publish = time.monotonic()
