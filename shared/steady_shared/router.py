@@ -8,11 +8,9 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
-import threading
-from types import FrameType
 
 from .session import ZenohSettings, open_session
+from .signals import stop_event
 
 log = logging.getLogger("steady_router")
 
@@ -37,13 +35,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     except ValueError as error:
         parser.error(str(error))
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = stop_event()
     session = open_session(settings)
     try:
         log.info("routing on %s", ", ".join(settings.listen))

@@ -5,16 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import sys
 import threading
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import numpy as np
 from steady_shared.messages import ActorHello, BoxSpace
 from steady_shared.session import add_zenoh_arguments, open_session, zenoh_settings_from_args
+from steady_shared.signals import stop_event
 
 from .envs import EnvSpecError, make_env
 from .link import ActorLink, HelloRefused
@@ -103,13 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         env = make_env(args.env, kwargs=env_kwargs, wrappers=args.wrapper, imports=args.env_import)
     except (ValueError, EnvSpecError) as error:
         parser.error(str(error))
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = stop_event()
     try:
         summary = run_actor(args, env, loop_settings, zenoh_settings, stop)
     except HelloRefused as error:

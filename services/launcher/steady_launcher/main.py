@@ -15,10 +15,10 @@ import socket
 import sys
 import time
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 from steady_shared.session import ZenohSettings, open_session
+from steady_shared.signals import stop_event
 
 from .processes import Child, start, stop_all, tail
 from .progress import ProgressView
@@ -111,14 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     run_id = args.run_id or f"{args.env.replace(':', '.').replace('/', '.')}__{args.seed}__{int(time.time())}"
     run_dir = args.runs_dir / run_id
     endpoint = f"tcp/127.0.0.1:{args.port or free_port()}"
-    interrupted = False
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        nonlocal interrupted
-        interrupted = True
-
-    signal.signal(signal.SIGINT, on_signal)  # before any child starts: none may be orphaned
-    signal.signal(signal.SIGTERM, on_signal)
+    interrupt = stop_event()  # before any child starts: none may be orphaned
     print(f"run {run_id}: learner + {args.actors} actor(s) on {args.env}, outputs in {run_dir}", flush=True)
     logs = run_dir / "processes"
     learner = start("learner", "steady_learner.main", learner_command(args, run_id, run_dir, endpoint), logs)
@@ -131,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     failed: Child | None = None
     try:
         last_line = 0.0
-        while not interrupted and learner.returncode is None:
+        while not interrupt.is_set() and learner.returncode is None:
             failed = next((c for c in actors if c.returncode not in (None, 0)), None)
             if failed is not None:
                 break
@@ -151,8 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     if learner.returncode not in (0, -signal.SIGINT):
         print(f"learner exited with code {learner.returncode}:\n{tail(learner.log_path)}", file=sys.stderr)
         return 1
-    print_summary(run_dir, interrupted)
-    return 130 if interrupted else 0
+    print_summary(run_dir, interrupt.is_set())
+    return 130 if interrupt.is_set() else 0
 
 
 def print_summary(run_dir: Path, interrupted: bool) -> None:

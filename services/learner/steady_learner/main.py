@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import logging
-import signal
 import sys
-from types import FrameType
+
+from steady_shared.signals import on_stop_signals
 
 from .params import ParamsError, load_params
 from .service import Learner
@@ -23,11 +23,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(error))
     learner = Learner(settings, params)
 
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        learner.stop()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    on_stop_signals(learner.stop)
     summary = learner.run()
     print(f"learner done: {summary.num_timesteps} steps, checkpoint {summary.checkpoint}", flush=True)
     return 0
