@@ -154,7 +154,7 @@ class ActorLink:
             except ProtocolError as error:
                 self._log.warning("hello", f"unreadable hello reply: {error}")
                 continue
-            if isinstance(answer, HelloReply) and answer.actor_id == self.hello.actor_id:
+            if answer.actor_id == self.hello.actor_id:
                 self.reply = answer
                 if answer.accepted:
                     self._accepted.set()
@@ -226,7 +226,7 @@ class ActorLink:
         except ProtocolError as error:
             self._log.warning("command", f"ignored an unreadable command: {error}")
             return
-        if isinstance(command, Command) and command.command == "stop":
+        if command.command == "stop":
             log.info("learner asked to stop: %s", command.reason)
             self.stop_requested.set()
 
@@ -242,8 +242,6 @@ class ActorLink:
     def _store_weights(self, payload: bytes) -> None:
         try:
             weights = decode(payload, max_bytes=self._max_bytes, expect=PolicyWeights)
-            if not isinstance(weights, PolicyWeights):
-                return
             if weights.version <= self._newest_version:
                 return
             policy = SACActorPolicy.from_arrays(

@@ -26,11 +26,10 @@ class ProgressView:
             status = decode(sample.payload.to_bytes(), expect=LearnerStatus)
         except ProtocolError:
             return
-        if isinstance(status, LearnerStatus):
-            with self._lock:
-                self.status = status
-                self._history.append((time.monotonic(), status.num_timesteps))
-                self._history = self._history[-10:]
+        with self._lock:
+            self.status = status
+            self._history.append((time.monotonic(), status.num_timesteps))
+            self._history = self._history[-10:]
 
     def steps_per_s(self) -> float:
         with self._lock:

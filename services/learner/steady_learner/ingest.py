@@ -61,8 +61,6 @@ class Ingest:
             hello = decode(payload, max_bytes=self.max_message_bytes, expect=ActorHello)
         except ProtocolError as error:
             return None, self._reject(error.kind, f"hello rejected: {error}")
-        if not isinstance(hello, ActorHello):  # decode(expect=...) guarantees it; keeps mypy exact
-            return None, self._reject("unknown_type", "hello rejected: not an actor hello")
         if hello.run_id != self.run_id:
             return hello, self._reject(
                 "wrong_run", f"actor {hello.actor_id} belongs to run {hello.run_id!r}, not {self.run_id!r}"
@@ -97,8 +95,6 @@ class Ingest:
         except ProtocolError as error:
             self._reject(error.kind, f"transition batch rejected: {error}")
             return None
-        if not isinstance(batch, TransitionBatch):
-            return None
         if key_actor is not None and key_actor != batch.actor_id:
             self._reject("key_mismatch", f"batch of actor {batch.actor_id!r} arrived on {key_actor!r}'s key")
             return None
@@ -123,8 +119,6 @@ class Ingest:
             report = decode(payload, max_bytes=self.max_message_bytes, expect=EpisodeReport)
         except ProtocolError as error:
             self._reject(error.kind, f"episode report rejected: {error}")
-            return None
-        if not isinstance(report, EpisodeReport):
             return None
         if key_actor is not None and key_actor != report.actor_id:
             self._reject(
