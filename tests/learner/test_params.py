@@ -63,6 +63,7 @@ def test_updates_per_step(train_freq: int, gradient_steps: int, expected: float)
         ({"policy_kwargs": "dict(activation_fn=nn.Softsign)"}, "activation_fn"),
         ({"policy_kwargs": "__import__('os').system('true')"}, "policy_kwargs"),
         ({"policy_kwargs": "dict(squash_output=True)"}, "squash_output"),
+        ({"policy_kwargs": "dict(full_std=False)"}, "full_std"),
     ],
 )
 def test_bad_hyperparameters_are_refused_by_name(raw: dict[str, object], named: str) -> None:

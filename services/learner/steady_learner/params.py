@@ -31,11 +31,11 @@ POLICY_KWARGS = {
     "log_std_init",
     "use_expln",
     "clip_mean",
-    "full_std",
     "activation_fn",
     "n_critics",
 }
-"""policy_kwargs keys SAC's MlpPolicy takes that the actor's numpy policy reproduces."""
+"""policy_kwargs keys SAC's MlpPolicy takes that the actor's numpy policy reproduces. (SB3's SAC policy
+has no full_std argument: its gSDE std is always a full [latent, action] matrix.)"""
 
 ROBOT_SIDE_KEYS = {"env_wrapper", "normalize", "frame_stack", "callback", "n_envs", "vec_env_wrapper"}
 """Zoo keys that describe the environment side: the learner never sees the environment."""
@@ -110,7 +110,7 @@ def _parse_policy_kwargs(value: Any) -> dict[str, Any]:
     for key in ("log_std_init", "clip_mean"):
         if key in kwargs:
             kwargs[key] = _as_float(f"policy_kwargs.{key}", kwargs[key])
-    for key in ("use_expln", "full_std"):
+    for key in ("use_expln",):
         if key in kwargs and not isinstance(kwargs[key], bool):
             raise ParamsError(f"policy_kwargs.{key}: expected true or false, got {kwargs[key]!r}")
     return kwargs
