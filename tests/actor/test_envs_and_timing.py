@@ -1,5 +1,7 @@
 """Env loading (gymnasium ids, module:factory robots, wrappers) and the loop's timing arithmetic."""
 
+import time
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -67,8 +69,11 @@ def test_rate_keeper_restarts_after_an_overrun_instead_of_bursting() -> None:
     keeper = RateKeeper(1000.0)
     keeper.wait()
     keeper._next = keeper._next - 1.0  # type: ignore[operator]  # pretend the last step took a second
-    assert keeper.wait() == 0.0
+    assert keeper.wait() >= 1.0 - 0.001  # reported as late as it really is
     assert keeper.overruns == 1
+    before = time.perf_counter()
+    assert keeper.wait() < 0.001  # and the next tick is one period after the restart, not a burst
+    assert time.perf_counter() - before >= 0.0009
 
 
 def test_tick_stats_rate_and_jitter() -> None:

@@ -159,3 +159,11 @@ def test_evaluation_episodes_act_with_mu_only(session: zenoh.Session) -> None:
     assert len(env.actions) == 2 * EPISODE
     assert loop.steps_total == EPISODE  # evaluation steps are not training data
     loop.link.close(flush_timeout_s=0)
+
+
+def test_summary_reports_the_whole_run_rate(session: zenoh.Session) -> None:
+    loop, _ = _loop(session, LoopSettings(max_episodes=2, control_hz=500.0))
+    summary = loop.run()
+    assert 0 < summary["achieved_hz"] <= 500 * 1.001  # paced: never faster than the rate, even after overruns
+    assert summary["steps_total"] == 2 * EPISODE
+    loop.link.close(flush_timeout_s=0)

@@ -123,6 +123,10 @@ class ControlLoop:
         self._needs_matrix = True
         """Warm-up can end mid-episode: the first gSDE step then draws a matrix at once."""
         self._reset_seed: int | None = settings.seed
+        self._ticking_s = 0.0
+        self._tick_intervals = 0
+        """Tick intervals and their total time inside training episodes (resets excluded): the
+        whole-run achieved rate."""
 
     # -- weights ---------------------------------------------------------------------------------
     def _swap(self) -> None:
@@ -202,6 +206,8 @@ class ControlLoop:
                 break
         if not deterministic:
             self.episodes += 1
+            self._tick_intervals += max(self.episode_ticks.count - 1, 0)
+            self._ticking_s += self.episode_ticks.span_s()
             if len(self.batch):
                 self.link.send(self.batch.take())
         self._report(deterministic, length, episode_return)
@@ -298,6 +304,7 @@ class ControlLoop:
             "noise_resamples": self.noise.resample_count if self.noise is not None else 0,
             "sync_timeouts": self.sync_timeouts,
             "rate_overruns": self.rate.overruns,
+            "achieved_hz": self._tick_intervals / self._ticking_s if self._ticking_s > 0 else 0.0,
             "jitter_p50_ms": float(np.percentile(np.abs(late), 50) * 1000) if len(late) else 0.0,
             "jitter_p99_ms": float(np.percentile(np.abs(late), 99) * 1000) if len(late) else 0.0,
             **self.link.stats(),

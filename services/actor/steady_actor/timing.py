@@ -2,8 +2,9 @@
 
 `RateKeeper` schedules ticks on absolute deadlines (t0 + k * period), sleeps until shortly before each
 and spins the last `spin_s`, because `time.sleep` alone overshoots by tens to hundreds of microseconds.
-A step that overruns its period does not cause a burst of catch-up steps: the schedule restarts from
-now. `TickStats` turns one episode's tick times into the achieved rate and the p99 deviation from the
+A step that overruns by more than a period does not cause a burst of catch-up steps: the schedule
+restarts from now (the late tick still reports its full lateness, and counts as an overrun).
+`TickStats` turns one episode's tick times into the achieved rate and the p99 deviation from the
 schedule (jitter), which go into the episode report.
 """
 
@@ -41,7 +42,7 @@ class RateKeeper:
         if now > target + self.period:  # overran by a whole period: restart the schedule from now
             self.overruns += 1
             self._next = now
-            return 0.0
+            return now - target  # the tick is this late, and the statistics must say so
         remaining = target - now - self.spin_s
         if remaining > 0:
             time.sleep(remaining)
@@ -69,6 +70,14 @@ class TickStats:
         self._times[self._n] = tick_time
         self._late[self._n] = lateness
         self._n += 1
+
+    @property
+    def count(self) -> int:
+        return self._n
+
+    def span_s(self) -> float:
+        """Seconds from the first tick to the last."""
+        return float(self._times[self._n - 1] - self._times[0]) if self._n >= 2 else 0.0
 
     def achieved_hz(self) -> float:
         if self._n < 2:
