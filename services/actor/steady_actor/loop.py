@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -27,6 +27,7 @@ from steady_shared.policy import SACActorPolicy
 
 from .batching import BatchBuilder
 from .link import ActorLink
+from .realtime import RealtimeSettings
 from .timing import RateKeeper, TickStats
 
 log = logging.getLogger(__name__)
@@ -60,6 +61,8 @@ class LoopSettings:
     protocol, where the robot waits while the learner trains). Bounded by sync_timeout_s."""
     sync_timeout_s: float = 60.0
     seed: int = 0
+    realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
+    """Optional SCHED_FIFO priority and CPU pin for the control-loop thread."""
 
     def __post_init__(self) -> None:
         if self.swap_at not in SWAP_POINTS:
@@ -153,6 +156,7 @@ class ControlLoop:
     # -- episodes --------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         settings = self.settings
+        settings.realtime.apply()  # this thread only: the sender and receiver threads already run
         self._swap()
         while not self._should_stop():
             self._episode(deterministic=False)
@@ -304,6 +308,8 @@ class ControlLoop:
             "noise_resamples": self.noise.resample_count if self.noise is not None else 0,
             "sync_timeouts": self.sync_timeouts,
             "rate_overruns": self.rate.overruns,
+            "rt_priority": self.settings.realtime.priority,
+            "cpu": self.settings.realtime.cpu,
             "achieved_hz": self._tick_intervals / self._ticking_s if self._ticking_s > 0 else 0.0,
             "jitter_p50_ms": float(np.percentile(np.abs(late), 50) * 1000) if len(late) else 0.0,
             "jitter_p99_ms": float(np.percentile(np.abs(late), 99) * 1000) if len(late) else 0.0,

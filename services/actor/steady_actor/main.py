@@ -18,6 +18,7 @@ from steady_shared.signals import stop_event
 from .envs import EnvSpecError, make_env
 from .link import ActorLink, HelloRefused
 from .loop import SWAP_POINTS, ControlLoop, LoopSettings
+from .realtime import RealtimeError, RealtimeSettings
 
 log = logging.getLogger("steady_actor")
 
@@ -69,6 +70,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--sync-timeout-s", type=float, default=60.0)
     parser.add_argument("--hello-timeout-s", type=float, default=120.0)
+    parser.add_argument(
+        "--rt-priority",
+        type=int,
+        default=0,
+        metavar="1..99",
+        help="Run the control loop with SCHED_FIFO at this priority (needs CAP_SYS_NICE).",
+    )
+    parser.add_argument("--cpu", type=int, default=None, help="Pin the control-loop thread to this CPU.")
     parser.add_argument("--summary-file", type=Path, default=None, help="Write a JSON summary here at exit.")
     add_zenoh_arguments(parser)
     return parser
@@ -97,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
             sync_at_reset=args.sync_at_reset,
             sync_timeout_s=args.sync_timeout_s,
             seed=args.seed,
+            realtime=RealtimeSettings(priority=args.rt_priority, cpu=args.cpu),
         )
         zenoh_settings = zenoh_settings_from_args(args)
         env = make_env(args.env, kwargs=env_kwargs, wrappers=args.wrapper, imports=args.env_import)
@@ -111,6 +121,9 @@ def main(argv: list[str] | None = None) -> int:
     except TimeoutError as error:
         log.error("%s", error)
         return 3
+    except RealtimeError as error:
+        log.error("%s", error)
+        return 4
     finally:
         env.close()
     if args.summary_file:
