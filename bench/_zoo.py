@@ -57,3 +57,23 @@ def make_env(env_id: str) -> Any:
         import pybullet_envs_gymnasium  # noqa: F401 - registers the Bullet envs
 
     return gym.make(env_id)
+
+
+def spaces_env(obs_dim: int, act_dim: int) -> Any:
+    """A gymnasium env with only a Box(-inf, inf, obs_dim) observation and a Box(-1, 1, act_dim) action
+    (HalfCheetah's shapes by default elsewhere), for building SAC models without a simulator."""
+    import gymnasium as gym
+    import numpy as np
+
+    class SpacesEnv(gym.Env[np.ndarray, np.ndarray]):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
+
+        def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+            super().reset(seed=seed)
+            return np.zeros(obs_dim, dtype=np.float32), {}
+
+        def step(self, action: np.ndarray) -> Any:
+            return np.zeros(obs_dim, dtype=np.float32), 0.0, False, False, {}
+
+    return SpacesEnv()

@@ -27,7 +27,7 @@ Both final models are evaluated by the same code in a fresh process: ``SAC.load(
 ``results.csv``); a rerun with the same ``--out`` skips finished jobs.
 
     .venv/bin/python bench/learning_parity.py --env Pendulum-v1 --seeds 0,1,2 --modes ratio,episodic
-    .venv/bin/python bench/learning_parity.py --env HalfCheetahBulletEnv-v0 --budget 20000 --modes episodic
+    .venv/bin/python bench/learning_parity.py --env HalfCheetahBulletEnv-v0 --budget 10000 --modes episodic
 """
 
 from __future__ import annotations
@@ -119,6 +119,7 @@ def worker_eval(args: argparse.Namespace) -> None:
     returns, lengths = evaluate_policy(
         model, env, n_eval_episodes=args.episodes, deterministic=True, return_episode_rewards=True
     )
+    assert isinstance(returns, list) and isinstance(lengths, list)  # return_episode_rewards=True
     print(json.dumps({"returns": [float(r) for r in returns], "lengths": [int(n) for n in lengths]}))
 
 

@@ -1,0 +1,467 @@
+"""Transport: transitions/s from actor processes into a real learner; weights publish-to-installed latency.
+
+Part 1, throughput. A real `steady-learner` (HalfCheetah-sized spaces announced by the senders:
+observation 26, action 6; buffer `--buffer-size`, a budget it never reaches, `learning_starts` above
+the budget so it only ingests) receives from `--senders` bench-only sender processes. Each sender is
+what an actor's network side does, minus the control loop: the same hello (a Zenoh get on
+`Keys.hello()` with an `ActorHello`, waiting for the learner's liveliness token first), the same
+publisher (`Keys.transitions(actor)`, `CongestionControl.BLOCK`), and for every batch a fresh
+`TransitionBatch` of `--batch-size` (64, the actor's default) encoded with `steady_shared.codec.encode`
+and put, as fast as the put returns. Figures:
+  - sent: transitions put / time from the first to the last put, per sender and summed;
+  - received: slope of the learner's `transport/transitions` counter, read from its 1 Hz
+    LearnerStatus messages between 10 % and 90 % of the total; and end to end, total / (time the
+    status first shows everything arrived - first put), which overstates the time by up to 1 s;
+  - the learner's final summary.json counters: transitions, lost, duplicates, rejected.
+
+Part 2, weights latency. One process publishes `--publishes` PolicyWeights of a [400, 300] SAC
+actor through the learner's own `WeightsPublisher` (export_actor + encode + put on `Keys.weights()`,
+BLOCK), `--interval-s` apart; another runs the actor's real `ActorLink` (its subscriber, receiver
+thread, decode and `SACActorPolicy.from_arrays`) and polls `take_weights()` every 100 us. Both stamp
+`time.perf_counter()` (CLOCK_MONOTONIC, shared by processes on Linux): latency = installed - start
+of `publish()` (learner-side export and encode included) and installed - return of `publish()`.
+
+    .venv/bin/python bench/transport.py --senders 1,2 --batches 100000 --publishes 300
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import time
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from _common import (
+    RESULTS,
+    RunWatcher,
+    append_csv,
+    endpoint,
+    free_port,
+    learner_argv,
+    machine_line,
+    read_json,
+    spawn,
+    stamp,
+    write_json,
+)
+
+SCRIPT = Path(__file__).resolve()
+OBS_DIM, ACT_DIM = 26, 6
+
+
+def _hello(run_id: str, actor_id: str) -> Any:
+    from steady_shared.messages import ActorHello, BoxSpace
+
+    return ActorHello(
+        run_id=run_id,
+        actor_id=actor_id,
+        observation_space=BoxSpace.of(np.full(OBS_DIM, -np.inf), np.full(OBS_DIM, np.inf)),
+        action_space=BoxSpace.of(-np.ones(ACT_DIM), np.ones(ACT_DIM)),
+        control_hz=0.0,
+        exploration="gsde",
+        sde_sample_freq=0,
+        seed=0,
+    )
+
+
+# -- workers ---------------------------------------------------------------------------------------
+def worker_sender(args: argparse.Namespace) -> None:
+    """Say hello like ActorLink, then put `--batches` encoded TransitionBatch messages back to back."""
+    import threading
+
+    import zenoh
+    from steady_shared.codec import decode, encode
+    from steady_shared.keys import Keys
+    from steady_shared.messages import HelloReply, TransitionBatch
+    from steady_shared.session import ZenohSettings, open_session
+
+    keys = Keys(args.run_id)
+    session = open_session(ZenohSettings(connect=(endpoint(args.port),), listen=("tcp/127.0.0.1:0",)))
+    alive = threading.Event()
+    alive_sub = session.liveliness().declare_subscriber(
+        keys.learner_alive(),
+        lambda s: alive.set() if s.kind == zenoh.SampleKind.PUT else alive.clear(),
+        history=True,
+    )
+    publisher = session.declare_publisher(
+        keys.transitions(args.actor_id), congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    hello = _hello(args.run_id, args.actor_id)
+    if not alive.wait(60):
+        raise SystemExit("learner not alive after 60 s")
+    accepted = False
+    deadline = time.monotonic() + 60
+    while not accepted and time.monotonic() < deadline:
+        for reply in session.get(keys.hello(), payload=encode(hello), timeout=2.0):
+            if reply.ok is not None:
+                answer = decode(reply.ok.payload.to_bytes(), expect=HelloReply)
+                accepted = answer.accepted and answer.actor_id == args.actor_id
+    if not accepted:
+        raise SystemExit("hello not accepted")
+    if args.start_at > 0:
+        while time.perf_counter() < args.start_at:
+            time.sleep(0.001)
+    rng = np.random.default_rng(zlib.crc32(args.actor_id.encode()))
+    n = args.batch_size
+    obs = rng.standard_normal((n, OBS_DIM)).astype(np.float32)
+    nxt = rng.standard_normal((n, OBS_DIM)).astype(np.float32)
+    act = rng.uniform(-1, 1, (n, ACT_DIM)).astype(np.float32)
+    rew = rng.standard_normal(n).astype(np.float32)
+    term = np.zeros(n, dtype=bool)
+    trunc = np.zeros(n, dtype=bool)
+    first = time.perf_counter()
+    for seq in range(args.batches):
+        batch = TransitionBatch(
+            run_id=args.run_id,
+            actor_id=args.actor_id,
+            seq=seq,
+            policy_version=-1,
+            observations=obs,
+            actions=act,
+            rewards=rew,
+            next_observations=nxt,
+            terminated=term,
+            truncated=trunc,
+        )
+        publisher.put(encode(batch))
+    last = time.perf_counter()
+    time.sleep(1.0)  # let Zenoh hand the tail over before the session closes
+    publisher.undeclare()
+    alive_sub.undeclare()
+    session.close()
+    print(
+        json.dumps(
+            {"first_put": first, "last_put": last, "batches": args.batches, "transitions": args.batches * n}
+        )
+    )
+
+
+def worker_receiver(args: argparse.Namespace) -> None:
+    """Run the actor's ActorLink and record when each weights version is decoded and built."""
+    from steady_actor.link import ActorLink
+    from steady_shared.session import ZenohSettings, open_session
+
+    session = open_session(ZenohSettings(listen=(endpoint(args.port),)))
+    link = ActorLink(
+        session,
+        _hello(args.run_id, "receiver"),
+        queue_capacity=16,
+        action_low=-np.ones(ACT_DIM, dtype=np.float32),
+        action_high=np.ones(ACT_DIM, dtype=np.float32),
+    )
+    link.start()
+    installed: dict[int, float] = {}
+    deadline = time.monotonic() + args.timeout_s
+    Path(args.ready_file).write_text("ready")
+    while time.monotonic() < deadline:
+        ready = link.take_weights()
+        if ready is not None:
+            installed[ready[1].version] = time.perf_counter()
+            if ready[1].version >= args.last_version:
+                break
+        time.sleep(0.0001)
+    link.close(flush_timeout_s=0.1)
+    session.close()
+    Path(args.result_file).write_text(json.dumps({"installed": installed, "rejected": link.rejected_weights}))
+
+
+def worker_publisher(args: argparse.Namespace) -> None:
+    """Publish PolicyWeights of a [400, 300] SAC actor with the learner's WeightsPublisher."""
+    import torch
+    import zenoh
+    from _zoo import spaces_env
+    from stable_baselines3 import SAC
+    from steady_learner.publish import WeightsPublisher
+    from steady_shared.keys import Keys
+    from steady_shared.session import ZenohSettings, open_session
+
+    torch.set_num_threads(1)
+    model = SAC(
+        "MlpPolicy",
+        spaces_env(OBS_DIM, ACT_DIM),
+        use_sde=True,
+        buffer_size=1,
+        device="cpu",
+        policy_kwargs={"log_std_init": -3, "net_arch": [400, 300]},
+    )
+    session = open_session(ZenohSettings(connect=(endpoint(args.port),), listen=("tcp/127.0.0.1:0",)))
+    keys = Keys(args.run_id)
+    pub = session.declare_publisher(keys.weights(), congestion_control=zenoh.CongestionControl.BLOCK)
+    publisher = WeightsPublisher(args.run_id, pub)
+    time.sleep(2.0)  # let the subscription reach this session
+    times: dict[int, tuple[float, float]] = {}
+    sizes = []
+    for _ in range(args.warmup + args.publishes):
+        started = time.perf_counter()
+        version = publisher.publish(model)
+        times[version] = (started, time.perf_counter())
+        assert publisher.latest is not None
+        sizes.append(len(publisher.latest))
+        time.sleep(args.interval_s)
+    time.sleep(1.0)
+    pub.undeclare()
+    session.close()
+    print(json.dumps({"times": times, "bytes": sizes[-1], "warmup": args.warmup}))
+
+
+def _worker_json(proc_log: Path) -> dict[str, Any]:
+    for line in reversed(proc_log.read_text().splitlines()):
+        if line.startswith("{"):
+            return dict(json.loads(line))
+    raise RuntimeError(f"no result in {proc_log}:\n{proc_log.read_text()[-2000:]}")
+
+
+# -- part 1 ----------------------------------------------------------------------------------------
+def _crossing(trace: list[tuple[float, int]], level: float) -> float | None:
+    """Time the counter trace first reaches `level`, linearly interpolated between status messages."""
+    for (t0, n0), (t1, n1) in itertools.pairwise(trace):
+        if n0 < level <= n1:
+            return t0 + (t1 - t0) * (level - n0) / (n1 - n0)
+    return None
+
+
+def throughput(args: argparse.Namespace, senders: int, out: Path) -> dict[str, Any]:
+    run_id = f"transport-{senders}-{int(time.time())}"
+    run_dir = out / run_id
+    port = free_port()
+    learner = spawn(
+        "learner",
+        learner_argv(
+            run_id,
+            run_dir,
+            port,
+            params={
+                "buffer_size": args.buffer_size,
+                "n_timesteps": 10**10,
+                "learning_starts": 10**10,
+            },
+            extra=["--checkpoint-every-steps", str(10**12), "--log-every-s", "1"],
+        ),
+        run_dir / "processes",
+        nice=args.nice,
+    )
+    watcher = RunWatcher(run_id, port)
+    start_at = time.perf_counter() + 8.0  # all senders start together, after their hello
+    procs = [
+        spawn(
+            f"sender-{i}",
+            [
+                str(SCRIPT),
+                "--worker",
+                "sender",
+                "--run-id",
+                run_id,
+                "--actor-id",
+                f"sender-{i}",
+                "--port",
+                str(port),
+                "--batches",
+                str(args.batches),
+                "--batch-size",
+                str(args.batch_size),
+                "--start-at",
+                str(start_at),
+            ],
+            run_dir / "processes",
+            nice=args.nice,
+        )
+        for i in range(senders)
+    ]
+    expected = senders * args.batches * args.batch_size
+    try:
+        for proc in procs:
+            if proc.wait(600) != 0:
+                raise RuntimeError(f"{proc.name} failed:\n{proc.tail()}")
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            status = watcher.latest()
+            if status is not None and status.counters.get("transport/transitions", 0) >= expected:
+                break
+            time.sleep(0.2)
+        time.sleep(1.5)
+    finally:
+        learner.stop(180)
+        watcher.close()
+    sent = [_worker_json(p.log_path) for p in procs]
+    summary = read_json(run_dir / "summary.json")
+    counters = summary["counters"]
+    trace = [(t, s.counters.get("transport/transitions", 0)) for t, s in watcher.status]
+    first_put = min(s["first_put"] for s in sent)
+    last_put = max(s["last_put"] for s in sent)
+    total_sent = sum(s["transitions"] for s in sent)
+    t10, t90 = _crossing(trace, 0.1 * expected), _crossing(trace, 0.9 * expected)
+    all_in = next((t for t, n in trace if n >= expected), None)
+    result = {
+        "senders": senders,
+        "batch_size": args.batch_size,
+        "sent_transitions": total_sent,
+        "send_rate": total_sent / (last_put - first_put),
+        "per_sender_send_rate": [s["transitions"] / (s["last_put"] - s["first_put"]) for s in sent],
+        "received_rate_10_90": 0.8 * expected / (t90 - t10) if t10 and t90 and t90 > t10 else None,
+        "received_rate_end_to_end": expected / (all_in - first_put) if all_in else None,
+        "learner_transitions": counters.get("transport/transitions", 0),
+        "lost": counters.get("transport/lost", 0),
+        "duplicates": counters.get("transport/duplicates", 0),
+        "rejected": counters.get("transport/rejected", 0),
+        "learner_num_timesteps": summary["num_timesteps"],
+    }
+    print(
+        f"{senders} sender(s) x {args.batches} batches of {args.batch_size}: sent {total_sent} at "
+        f"{result['send_rate']:,.0f}/s; learner counted {result['learner_transitions']} "
+        f"(lost {result['lost']}, duplicates {result['duplicates']}, rejected {result['rejected']}); "
+        f"received {result['received_rate_10_90'] or float('nan'):,.0f}/s (10-90 % slope), "
+        f"{result['received_rate_end_to_end'] or float('nan'):,.0f}/s end to end",
+        flush=True,
+    )
+    return result
+
+
+# -- part 2 ----------------------------------------------------------------------------------------
+def weights_latency(args: argparse.Namespace, out: Path) -> dict[str, Any]:
+    run_id = f"weights-{int(time.time())}"
+    work = out / run_id
+    work.mkdir(parents=True, exist_ok=True)
+    port = free_port()
+    last_version = args.warmup + args.publishes - 1
+    ready_file, result_file = work / "receiver.ready", work / "receiver.json"
+    receiver = spawn(
+        "receiver",
+        [
+            str(SCRIPT),
+            "--worker",
+            "receiver",
+            "--run-id",
+            run_id,
+            "--port",
+            str(port),
+            "--last-version",
+            str(last_version),
+            "--timeout-s",
+            str(60 + args.publishes * (args.interval_s + 0.1)),
+            "--ready-file",
+            str(ready_file),
+            "--result-file",
+            str(result_file),
+        ],
+        work,
+        nice=args.nice,
+    )
+    deadline = time.monotonic() + 60
+    while not ready_file.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    publisher = spawn(
+        "publisher",
+        [
+            str(SCRIPT),
+            "--worker",
+            "publisher",
+            "--run-id",
+            run_id,
+            "--port",
+            str(port),
+            "--publishes",
+            str(args.publishes),
+            "--warmup",
+            str(args.warmup),
+            "--interval-s",
+            str(args.interval_s),
+        ],
+        work,
+        nice=args.nice,
+    )
+    if publisher.wait(600) != 0:
+        raise RuntimeError(f"publisher failed:\n{publisher.tail()}")
+    receiver.wait(120)
+    pub = _worker_json(publisher.log_path)
+    installed = {int(k): v for k, v in json.loads(result_file.read_text())["installed"].items()}
+    timed = [v for v in range(args.warmup, last_version + 1)]
+    from_start = [installed[v] - pub["times"][str(v)][0] for v in timed if v in installed]
+    from_put = [installed[v] - pub["times"][str(v)][1] for v in timed if v in installed]
+    publish_cost = [pub["times"][str(v)][1] - pub["times"][str(v)][0] for v in timed]
+
+    def pct(xs: list[float], q: float) -> float:
+        return float(np.percentile(xs, q) * 1000) if xs else float("nan")
+
+    result = {
+        "publishes": args.publishes,
+        "message_bytes": pub["bytes"],
+        "installed": len(from_start),
+        "missed": len(timed) - len(from_start),
+        "latency_from_publish_start_ms": {
+            "p50": pct(from_start, 50),
+            "p99": pct(from_start, 99),
+            "max": pct(from_start, 100),
+        },
+        "latency_from_put_return_ms": {
+            "p50": pct(from_put, 50),
+            "p99": pct(from_put, 99),
+            "max": pct(from_put, 100),
+        },
+        "publish_call_ms": {"p50": pct(publish_cost, 50), "p99": pct(publish_cost, 99)},
+    }
+    print(
+        f"weights [400, 300] ({pub['bytes']:,} bytes) x {args.publishes}: installed {len(from_start)}, "
+        f"missed {result['missed']}; publish() start -> installed p50 "
+        f"{result['latency_from_publish_start_ms']['p50']:.2f} ms, p99 "
+        f"{result['latency_from_publish_start_ms']['p99']:.2f} ms; put returned -> installed p50 "
+        f"{result['latency_from_put_return_ms']['p50']:.2f} ms, p99 "
+        f"{result['latency_from_put_return_ms']['p99']:.2f} ms; publish() itself p50 "
+        f"{result['publish_call_ms']['p50']:.2f} ms",
+        flush=True,
+    )
+    return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--senders", default="1,2", help="comma-separated sender-process counts to run")
+    parser.add_argument("--batches", type=int, default=20000, help="batches per sender")
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--buffer-size", type=int, default=1_000_000)
+    parser.add_argument("--publishes", type=int, default=300, help="timed weights publishes (0: skip)")
+    parser.add_argument("--warmup", type=int, default=10, help="untimed publishes first")
+    parser.add_argument("--interval-s", type=float, default=0.05, help="pause between publishes")
+    parser.add_argument("--nice", type=int, default=5)
+    parser.add_argument("--out", type=Path, default=None, help="default bench/results/transport-STAMP")
+    parser.add_argument("--worker", choices=("sender", "receiver", "publisher"), help=argparse.SUPPRESS)
+    parser.add_argument("--run-id", help=argparse.SUPPRESS)
+    parser.add_argument("--actor-id", help=argparse.SUPPRESS)
+    parser.add_argument("--port", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--start-at", type=float, default=0.0, help=argparse.SUPPRESS)
+    parser.add_argument("--last-version", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--timeout-s", type=float, default=120.0, help=argparse.SUPPRESS)
+    parser.add_argument("--ready-file", help=argparse.SUPPRESS)
+    parser.add_argument("--result-file", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.worker:
+        {"sender": worker_sender, "receiver": worker_receiver, "publisher": worker_publisher}[args.worker](
+            args
+        )
+        return
+    out = args.out or RESULTS / f"transport-{stamp()}"
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"machine: {machine_line()}", flush=True)
+    results: dict[str, Any] = {"machine": machine_line(), "throughput": [], "weights": None}
+    for count in [int(s) for s in args.senders.split(",") if s.strip()]:
+        row = throughput(args, count, out)
+        results["throughput"].append(row)
+        append_csv(out / "throughput.csv", {k: v for k, v in row.items() if not isinstance(v, list)})
+        write_json(out / "transport.json", results)
+    if args.publishes:
+        results["weights"] = weights_latency(args, out)
+        write_json(out / "transport.json", results)
+    rates = [r["received_rate_10_90"] for r in results["throughput"] if r["received_rate_10_90"]]
+    if rates:
+        lost = sum(r["lost"] + r["duplicates"] for r in results["throughput"])
+        print(f"best received rate {max(rates):,.0f} transitions/s (aim >= 50,000), lost+duplicates {lost}")
+    print(f"results in {out}")
+
+
+if __name__ == "__main__":
+    main()
