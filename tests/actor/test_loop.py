@@ -166,4 +166,5 @@ def test_summary_reports_the_whole_run_rate(session: zenoh.Session) -> None:
     summary = loop.run()
     assert 0 < summary["achieved_hz"] <= 500 * 1.001  # paced: never faster than the rate, even after overruns
     assert summary["steps_total"] == 2 * EPISODE
+    assert 0 <= summary["jitter_p50_ms"] <= summary["jitter_p99_ms"] <= summary["jitter_max_ms"]
     loop.link.close(flush_timeout_s=0)

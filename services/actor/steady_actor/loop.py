@@ -313,5 +313,6 @@ class ControlLoop:
             "achieved_hz": self._tick_intervals / self._ticking_s if self._ticking_s > 0 else 0.0,
             "jitter_p50_ms": float(np.percentile(np.abs(late), 50) * 1000) if len(late) else 0.0,
             "jitter_p99_ms": float(np.percentile(np.abs(late), 99) * 1000) if len(late) else 0.0,
+            "jitter_max_ms": float(np.max(np.abs(late)) * 1000) if len(late) else 0.0,
             **self.link.stats(),
         }
