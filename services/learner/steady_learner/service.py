@@ -2,12 +2,12 @@
 SB3's own `train()`, publishes weights and checkpoints.
 
 Threads:
-  - Zenoh's callback threads only put samples and queries into one bounded queue.
+  - Zenoh's callback threads only enqueue (queries) or fill bounded FIFO channels (samples).
   - The inbox thread answers queries (hello, latest weights) and decodes and validates every payload
     (`Ingest`); accepted batches go to the main thread through a queue.
   - The main thread owns the SB3 model: it writes batches into the replay buffer, trains in chunks of
     `train_chunk` gradient steps, publishes weights, logs and checkpoints.
-A full inbox queue blocks Zenoh's delivery, which with CongestionControl.BLOCK pushes back to the
+A full FIFO channel blocks Zenoh's delivery, which with CongestionControl.BLOCK pushes back to the
 actors' sender threads: a slow learner slows the senders, never the actors' control loops.
 """
 
@@ -44,7 +44,7 @@ from .settings import LearnerSettings
 
 log = logging.getLogger(__name__)
 
-INBOX_CAPACITY = 1024
+CHANNEL_CAPACITY = 1024
 STATUS_EVERY_S = 1.0
 DRAIN_GRACE_S = 0.3
 
@@ -83,9 +83,7 @@ class Learner:
         self._stop = threading.Event()
         self._accepted: queue.Queue[tuple[TransitionBatch, list[int]]] = queue.Queue()
         self._reports: queue.Queue[EpisodeReport] = queue.Queue()
-        self._inbox_queue: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=INBOX_CAPACITY)
-        """What Zenoh's callbacks hand to the inbox thread: ("batch" | "report", sample) or
-        ("hello" | "weights", query). Bounded: a full queue blocks Zenoh's delivery (backpressure)."""
+        self._queries: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self._recent_reports: deque[EpisodeReport] = deque(maxlen=100)
         self._last_eval: EpisodeReport | None = None
         self._publisher: WeightsPublisher | None = None
@@ -135,15 +133,18 @@ class Learner:
         self._publisher = WeightsPublisher(
             self.settings.run_id, weights_pub, last_version=self.state.weights_version
         )
-        enqueue = self._inbox_queue.put
-        transitions = session.declare_subscriber(keys.transitions_any(), lambda s: enqueue(("batch", s)))
-        reports = session.declare_subscriber(keys.episodes_any(), lambda s: enqueue(("report", s)))
-        hello = session.declare_queryable(keys.hello(), lambda q: enqueue(("hello", q)))
-        latest = session.declare_queryable(keys.weights_latest(), lambda q: enqueue(("weights", q)))
+        transitions = session.declare_subscriber(
+            keys.transitions_any(), zenoh.handlers.FifoChannel(CHANNEL_CAPACITY)
+        )
+        reports = session.declare_subscriber(
+            keys.episodes_any(), zenoh.handlers.FifoChannel(CHANNEL_CAPACITY)
+        )
+        hello = session.declare_queryable(keys.hello(), lambda q: self._queries.put(("hello", q)))
+        latest = session.declare_queryable(keys.weights_latest(), lambda q: self._queries.put(("weights", q)))
         alive = session.liveliness().declare_subscriber(
             keys.actors_alive_any(), self._on_actor_liveliness, history=True
         )
-        inbox = threading.Thread(target=self._inbox, name="inbox", daemon=True)
+        inbox = threading.Thread(target=self._inbox, args=(transitions, reports), name="inbox", daemon=True)
         inbox.start()
         if self.model is not None:
             self._publish()
@@ -272,24 +273,40 @@ class Learner:
         model.set_logger(configure(str(self.settings.run_dir / "logs"), ["csv", "tensorboard"]))
 
     # -- data ------------------------------------------------------------------------------------
-    def _inbox(self) -> None:
-        """Answer queries and validate payloads until stopped (runs on its own thread, and sleeps
-        in `get` whenever nothing arrives: no polling)."""
+    def _inbox(self, transitions: Any, reports: Any) -> None:
+        """Answer queries and validate payloads until stopped (runs on its own thread).
+
+        It polls Zenoh's FIFO channels (sleeping 0.5 ms when all are empty) rather than taking a Python
+        callback per sample: a callback makes Zenoh's thread take the GIL for every sample, which cost
+        the training thread more (learner overhead ratio 0.852 vs 0.931 with two 200 Hz actors, A/B in
+        one session, docs/benchmarks.md)."""
         while not self._stop.is_set():
-            try:
-                kind, item = self._inbox_queue.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            if kind == "batch":
-                batch = self.ingest.accept_batch(item.payload.to_bytes(), self._key_actor(item))
+            busy = False
+            while True:
+                try:
+                    kind, query = self._queries.get_nowait()
+                except queue.Empty:
+                    break
+                busy = True
+                self._answer(kind, query)
+            for _ in range(256):
+                sample = transitions.try_recv()
+                if sample is None:
+                    break
+                busy = True
+                batch = self.ingest.accept_batch(sample.payload.to_bytes(), self._key_actor(sample))
                 if batch is not None:
                     self._accepted.put((batch, self.ingest.episode_steps(batch)))
-            elif kind == "report":
-                report = self.ingest.accept_report(item.payload.to_bytes(), self._key_actor(item))
+            for _ in range(64):
+                sample = reports.try_recv()
+                if sample is None:
+                    break
+                busy = True
+                report = self.ingest.accept_report(sample.payload.to_bytes(), self._key_actor(sample))
                 if report is not None:
                     self._reports.put(report)
-            else:
-                self._answer(kind, item)
+            if not busy:
+                time.sleep(0.0005)
 
     def _key_actor(self, sample: zenoh.Sample) -> str:
         try:
