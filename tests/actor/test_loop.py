@@ -168,3 +168,13 @@ def test_summary_reports_the_whole_run_rate(session: zenoh.Session) -> None:
     assert summary["steps_total"] == 2 * EPISODE
     assert 0 <= summary["jitter_p50_ms"] <= summary["jitter_p99_ms"] <= summary["jitter_max_ms"]
     loop.link.close(flush_timeout_s=0)
+
+
+def test_warm_up_counts_its_own_steps_since_the_weights_like_sb3(session: zenoh.Session) -> None:
+    # weights v0 have seen 0 steps; with learning_starts=5 a lone actor (SB3's case) explores with
+    # gSDE from its 6th step on, without waiting for the learner to publish again
+    loop, env = _loop(session, LoopSettings(max_episodes=1), learning_starts=5)
+    loop.run()
+    assert all(theta is None for _, _, theta in env.steps[:5])
+    assert all(theta is not None for _, _, theta in env.steps[5:])
+    loop.link.close(flush_timeout_s=0)

@@ -6,8 +6,9 @@ never blocks). New weights are swapped in by reference at the configured point:
   - "immediate": at the next step;
   - "resample": at the next noise resample (the exploration matrix and the policy change together);
   - "episode": at the next episode start.
-Warm-up follows SB3: uniform random actions until the learner's published weights have seen
-`learning_starts` steps, unless the run asks for gSDE at warm-up (`use_sde_at_warmup`).
+Warm-up follows SB3: uniform random actions until the run has `learning_starts` steps (estimated from
+the installed weights' step count plus this actor's steps since), unless the run asks for gSDE at
+warm-up (`use_sde_at_warmup`).
 """
 
 from __future__ import annotations
@@ -122,6 +123,7 @@ class ControlLoop:
         self.report_seq = 0
         self.sync_timeouts = 0
         self.versions_installed: list[int] = []
+        self._steps_at_install = 0
         self._batch_started = 0.0
         self._needs_matrix = True
         """Warm-up can end mid-episode: the first gSDE step then draws a matrix at once."""
@@ -138,6 +140,7 @@ class ControlLoop:
             return
         self.policy, self.weights = ready
         self.versions_installed.append(self.weights.version)
+        self._steps_at_install = self.steps_total
         if self.noise is None:
             self.noise = self.policy.new_noise(self.settings.seed)
         else:
@@ -145,9 +148,15 @@ class ControlLoop:
 
     @property
     def warming_up(self) -> bool:
+        """SB3's rule, random actions while the run has fewer than learning_starts steps, with the
+        run's count estimated as the installed weights' count plus this actor's steps since: never an
+        over-estimate, so warm-up never ends early (exact with one actor, a little long with several)."""
         if self.policy is None or self.weights is None:
             return True
-        return not self.use_sde_at_warmup and self.weights.num_timesteps < self.learning_starts
+        if self.use_sde_at_warmup:
+            return False
+        run_steps = self.weights.num_timesteps + self.steps_total - self._steps_at_install
+        return run_steps < self.learning_starts
 
     @property
     def policy_version(self) -> int:
