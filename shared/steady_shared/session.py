@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import zenoh
 
@@ -31,8 +31,6 @@ class ZenohSettings:
     """Discover peers by UDP multicast. Off by default: endpoints are explicit."""
     config_file: str | None = None
     """A json5 Zenoh config file (TLS, access control...); the fields above override it."""
-    extra: dict[str, str] = field(default_factory=dict)
-    """Further json5 settings by path, for example {"transport/link/tx/lease": "3000"}."""
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -50,8 +48,6 @@ class ZenohSettings:
             config.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         if self.connect:
             config.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
-        for path, value in self.extra.items():
-            config.insert_json5(path, value)
         return config
 
 

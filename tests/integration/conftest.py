@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import time
 from collections.abc import Callable, Iterator
@@ -11,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from steady_launcher.main import free_port
 from steady_launcher.processes import Child, start, stop_all, tail
 
 TINY = [
@@ -23,12 +23,6 @@ TINY = [
     "-p",
     "learning_starts=100",
 ]
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def endpoint(port: int) -> str:

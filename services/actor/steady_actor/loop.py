@@ -265,7 +265,6 @@ class ControlLoop:
             self.link.send(batch.take())
 
     def _report(self, deterministic: bool, length: int, episode_return: float) -> None:
-        stats = self.link.stats()
         report = EpisodeReport(
             run_id=self.batch.run_id,
             actor_id=self.batch.actor_id,
@@ -279,7 +278,7 @@ class ControlLoop:
             deterministic=deterministic,
             achieved_hz=self.episode_ticks.achieved_hz(),
             jitter_p99_ms=self.episode_ticks.jitter_p99_ms() if self.settings.control_hz > 0 else 0.0,
-            dropped_batches=stats["dropped_batches"],
+            dropped_batches=self.link.outbox.dropped_batches,
         )
         self.report_seq += 1
         self.link.send(report)
@@ -323,5 +322,4 @@ class ControlLoop:
             "jitter_p50_ms": float(np.percentile(np.abs(late), 50) * 1000) if len(late) else 0.0,
             "jitter_p99_ms": float(np.percentile(np.abs(late), 99) * 1000) if len(late) else 0.0,
             "jitter_max_ms": float(np.max(np.abs(late)) * 1000) if len(late) else 0.0,
-            **self.link.stats(),
         }

@@ -170,7 +170,7 @@ def run_actor(
             summary = loop.run()
         finally:
             link.close()
-        summary.update(link.stats())
+        summary.update(link.stats())  # after close: includes what the final flush sent
         summary["heavy_modules_loaded"] = sorted(HEAVY_MODULES & set(sys.modules))
         return summary
     finally:

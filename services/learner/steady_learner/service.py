@@ -109,8 +109,7 @@ class Learner:
             torch.set_num_threads(settings.torch_threads)
         settings.run_dir.mkdir(parents=True, exist_ok=True)
         started = time.monotonic()
-        resumed = settings.resume and checkpoint.exists(settings.checkpoint_dir)
-        if resumed:
+        if settings.resume and checkpoint.exists(settings.checkpoint_dir):
             self._restore()
         session = open_session(settings.zenoh)
         try:
