@@ -24,6 +24,7 @@ from .messages import (
     COMMANDS,
     ID_PATTERN,
     MESSAGE_TYPES,
+    ROLES,
     SCHEMA_VERSION,
     TYPE_NAMES,
     ActorHello,
@@ -190,6 +191,35 @@ def _map(value: Any, path: str, what: str = "a map") -> dict[Any, Any]:
     if len(value) > MAX_CONTAINER_LEN:
         raise ProtocolError("field", f"{path}: {len(value)} entries exceed the limit of {MAX_CONTAINER_LEN}")
     return value
+
+
+def _id_or_empty(value: Any, path: str) -> str:
+    if value == "" and type(value) is str:
+        return value
+    return _id(value, path)
+
+
+def _role(value: Any, path: str) -> str:
+    if type(value) is not str or value not in ROLES:
+        raise ProtocolError("field", f"{path}: unknown role {_short(value)} (allowed: {sorted(ROLES)})")
+    return value
+
+
+def _params(value: Any, path: str) -> dict[str, Any]:
+    _map(value, path)
+    out: dict[str, Any] = {}
+    for key, item in value.items():
+        _name(key, path)
+        where = f"{path}[{key!r}]"
+        kind = type(item)
+        if kind is int:
+            _int(INT64_MIN)(item, where)
+        elif kind is float:
+            _float()(item, where)
+        elif kind not in (str, bool):
+            raise ProtocolError("field", f"{where}: expected str, int, float or bool, got {_type_name(item)}")
+        out[key] = item
+    return out
 
 
 def _id(value: Any, path: str) -> str:
@@ -450,6 +480,11 @@ def _check_reply(values: dict[str, Any], name: str) -> None:
         raise ProtocolError("field", f"{name}.reason: must explain a refusal (accepted is false)")
 
 
+def _check_command(values: dict[str, Any], name: str) -> None:
+    if (values["command"] == "reseed") != (values["seed"] >= 0):
+        raise ProtocolError("field", f"{name}.seed: a reseed command needs a seed >= 0, every other one -1")
+
+
 def _check_batch(values: dict[str, Any], name: str) -> None:
     n = values["observations"].shape[0]
     if n < 1:
@@ -491,6 +526,7 @@ _SCHEMAS: Final[dict[str, _Schema]] = {
             "exploration": _ID,
             "sde_sample_freq": _Field(_int(-1)),
             "seed": _Field(_int(0, UINT32_MAX)),
+            "role": _Field(_role),
         },
     ),
     "hello_reply": _schema(
@@ -504,6 +540,10 @@ _SCHEMAS: Final[dict[str, _Schema]] = {
             "learning_starts": _COUNT,
             "use_sde_at_warmup": _BOOL_FIELD,
             "sde_sample_freq": _Field(_int(-1)),
+            "exploration": _ID,
+            "exploration_params": _Field(_params, _config_wire),
+            "eval_every_steps": _COUNT,
+            "eval_episodes": _Field(_int(1)),
         },
         _check_reply,
     ),
@@ -550,9 +590,26 @@ _SCHEMAS: Final[dict[str, _Schema]] = {
             "achieved_hz": _finite(0.0),
             "jitter_p99_ms": _finite(0.0),
             "dropped_batches": _COUNT,
+            "mean_abs_action_diff": _finite(0.0),
+            "reward_primary": _finite(),
+            "reward_penalty": _finite(),
+            "noise_seed": _Field(_int(0, UINT32_MAX)),
+            "noise_resamples": _COUNT,
+            "weights_timesteps": _COUNT,
+            "eval_at_step": _COUNT,
         },
     ),
-    "command": _schema(Command, {"run_id": _ID, "command": _Field(_command), "reason": _TEXT}),
+    "command": _schema(
+        Command,
+        {
+            "run_id": _ID,
+            "command": _Field(_command),
+            "reason": _TEXT,
+            "actor_id": _Field(_id_or_empty),
+            "seed": _Field(_int(-1, UINT32_MAX)),
+        },
+        _check_command,
+    ),
     "learner_status": _schema(
         LearnerStatus,
         {

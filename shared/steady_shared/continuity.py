@@ -9,13 +9,17 @@ The expectation runs over the ``T - 1`` consecutive pairs of an episode *and* ov
 dims, so that C lies in [0, 100]: 0 for a constant action and 100 for an action jumping from one
 limit to the other at every step, whatever the number of action dims.  The paper uses the cost
 during training (C_train) as a proxy for the wear-and-tear of the robot.
+
+The real-robot table reports a second measure, the mean absolute difference between consecutive
+actions; here it is taken on actions normalised to [-1, 1] (``2 (a - low) / (high - low) - 1``), so it
+lies in [0, 2] whatever the robot's units (:func:`mean_abs_action_diff`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ContinuityMeter", "continuity_cost"]
+__all__ = ["ContinuityMeter", "continuity_cost", "mean_abs_action_diff"]
 
 
 def _bounds(low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -51,6 +55,24 @@ def continuity_cost(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> f
     return float(100.0 * np.mean(np.square(steps)))
 
 
+def mean_abs_action_diff(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> float:
+    """Mean over consecutive pairs and dims of ``|a[t+1] - a[t]|`` on actions normalised to [-1, 1].
+
+    0.0 for fewer than two actions; the same checks as :func:`continuity_cost`.
+    """
+    lo, hi = _bounds(low, high)
+    arr = np.asarray(actions, dtype=np.float64)
+    if arr.size == 0:
+        return 0.0
+    if arr.ndim != 2 or arr.shape[1] != lo.shape[0]:
+        raise ValueError(f"actions must have shape [T, {lo.shape[0]}], got {arr.shape}.")
+    if not np.isfinite(arr).all():
+        raise ValueError("actions contain NaN or inf.")
+    if arr.shape[0] < 2:
+        return 0.0
+    return float(np.mean(np.abs(np.diff(arr, axis=0)) * (2.0 / (hi - lo))))
+
+
 class ContinuityMeter:
     """Running continuity cost for the control loop: O(1) time and memory per :meth:`update`.
 
@@ -59,7 +81,7 @@ class ContinuityMeter:
     :meth:`reset` (up to float64 rounding).
     """
 
-    __slots__ = ("_count", "_dim", "_prev", "_range", "_sum")
+    __slots__ = ("_abs_sum", "_count", "_dim", "_prev", "_range", "_sum")
 
     def __init__(self, low: np.ndarray, high: np.ndarray) -> None:
         lo, hi = _bounds(low, high)
@@ -67,11 +89,13 @@ class ContinuityMeter:
         self._range = hi - lo
         self._prev = np.empty(self._dim, dtype=np.float64)
         self._sum = 0.0
+        self._abs_sum = 0.0
         self._count = -1  # number of transitions; -1 until the first action
 
     def reset(self) -> None:
         """Forget the episode: the next action starts a new sequence."""
         self._sum = 0.0
+        self._abs_sum = 0.0
         self._count = -1
 
     def update(self, action: np.ndarray) -> None:
@@ -84,6 +108,7 @@ class ContinuityMeter:
         if self._count >= 0:
             d = (a - self._prev) / self._range
             self._sum += float(np.dot(d, d))
+            self._abs_sum += float(np.abs(d).sum())
         self._count += 1
         self._prev[:] = a
 
@@ -98,3 +123,10 @@ class ContinuityMeter:
         if self._count < 1:
             return 0.0
         return 100.0 * self._sum / (self._count * self._dim)
+
+    @property
+    def mean_abs_diff(self) -> float:
+        """:func:`mean_abs_action_diff` of the actions seen since the last reset (0.0 before two)."""
+        if self._count < 1:
+            return 0.0
+        return 2.0 * self._abs_sum / (self._count * self._dim)

@@ -1,4 +1,4 @@
-"""Typed messages of Steady's wire protocol (schema version 1).
+"""Typed messages of Steady's wire protocol (schema version 2).
 
 Every message is a frozen dataclass. The classes hold data only; the rules a message must obey on the
 wire (dtypes, shapes, ranges, finiteness, id syntax) are enforced by :mod:`steady_shared.codec`, which
@@ -11,12 +11,12 @@ every array has the same dtype, shape and values; they are not hashable.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any, TypeAlias
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """Version of the wire schema this package speaks; every encoded message carries it as ``"v"``."""
 
 ID_PATTERN = r"^[A-Za-z0-9_.-]{1,64}$"
@@ -24,8 +24,17 @@ ID_PATTERN = r"^[A-Za-z0-9_.-]{1,64}$"
 
 _ID_RE = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 
-COMMANDS: frozenset[str] = frozenset({"stop"})
-"""Values allowed in ``Command.command``."""
+COMMANDS: frozenset[str] = frozenset({"stop", "pause", "resume", "estop", "reseed"})
+"""Values allowed in ``Command.command``: ``stop`` (finish: actors stop stepping and leave), ``pause`` /
+``resume`` (actors hold a safe action and wait / go on), ``estop`` (emergency stop: hold the safe
+action now and stop stepping for good), ``reseed`` (restart the noise stream from ``Command.seed``)."""
+
+ROLES: frozenset[str] = frozenset({"train", "eval"})
+"""Values allowed in ``ActorHello.role``: a training actor sends transitions; an evaluation actor only
+runs deterministic evaluation episodes and reports them."""
+
+ParamValue: TypeAlias = str | int | float | bool
+"""Type of a value in ``HelloReply.exploration_params``."""
 
 ConfigValue: TypeAlias = str | int | float | bool | list[int]
 """Type of a value in ``PolicyWeights.config``."""
@@ -112,10 +121,10 @@ class ActorHello:
     """Sent by an actor when it joins a run (payload of the Zenoh get on ``Keys.hello()``).
 
     ``control_hz`` is the actor's control rate in Hz (>= 0; 0 means unpaced, as fast as possible).
-    ``exploration`` names the exploration scheme the actor runs (a token with the id syntax; its
-    values are defined by the actor and learner). ``sde_sample_freq`` (>= -1) follows
-    stable-baselines3 (> 0: resample the gSDE noise every ``sde_sample_freq`` steps). ``seed`` is the
-    actor's RNG seed, 0 <= seed < 2**32.
+    ``exploration`` names the exploration strategy the actor asks for (a token with the id syntax;
+    ``"auto"`` follows the run's strategy, anything else must equal it). ``sde_sample_freq`` (>= -1)
+    follows stable-baselines3 (> 0: resample the noise every ``sde_sample_freq`` steps; 0: the run's
+    setting). ``seed`` is the actor's noise seed, 0 <= seed < 2**32. ``role`` is one of :data:`ROLES`.
     """
 
     run_id: str
@@ -126,6 +135,7 @@ class ActorHello:
     exploration: str
     sde_sample_freq: int
     seed: int
+    role: str = "train"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -137,7 +147,11 @@ class HelloReply:
     published, or -1 if none yet. The last three fields carry the run's warm-up settings:
     ``learning_starts`` (>= 0) is the number of environment steps of warm-up before training starts,
     ``use_sde_at_warmup`` whether warm-up actions come from the gSDE policy instead of uniform random
-    actions, and ``sde_sample_freq`` (>= -1) the run's gSDE noise resampling frequency.
+    actions, and ``sde_sample_freq`` (>= -1) the run's noise resampling frequency. ``exploration`` is the
+    run's exploration strategy (see ``steady_actor.exploration``) and ``exploration_params`` its
+    parameters (str keys; str, int, float or bool values). ``eval_every_steps`` (>= 0, 0: none) and
+    ``eval_episodes`` (>= 1) are the run's evaluation protocol: ``eval_episodes`` deterministic episodes
+    each time the run passes a multiple of ``eval_every_steps`` steps.
     """
 
     run_id: str
@@ -148,6 +162,10 @@ class HelloReply:
     learning_starts: int
     use_sde_at_warmup: bool
     sde_sample_freq: int
+    exploration: str = "gsde"
+    exploration_params: dict[str, ParamValue] = field(default_factory=dict)
+    eval_every_steps: int = 0
+    eval_episodes: int = 1
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -210,6 +228,16 @@ class EpisodeReport:
     episodes (actions ``mu(s)`` only, no exploration noise). ``achieved_hz`` and ``jitter_p99_ms`` are
     the measured control rate and 99th-percentile loop jitter (0.0 when unknown); ``dropped_batches``
     counts transition batches the actor could not send.
+
+    Smoothness and reward terms: ``mean_abs_action_diff`` is the mean over steps and action dims of
+    ``|a_t - a_{t-1}|`` on actions normalised to [-1, 1] (the paper's robot table);
+    ``reward_primary`` / ``reward_penalty`` split ``episode_return`` into the task reward and the
+    weighted continuity penalty a reward wrapper subtracted (``reward_penalty`` 0.0 without one, and
+    ``episode_return == reward_primary - reward_penalty``). ``noise_seed`` and ``noise_resamples`` are
+    the actor's noise stream seed and how many noise draws (exploration matrices or perturbations) it
+    has made since that seed. ``weights_timesteps`` is the learner step count of the weights that
+    acted (0 during warm-up) and ``eval_at_step`` the evaluation point (a multiple of the run's
+    ``eval_every_steps``) a deterministic episode belongs to, 0 when it belongs to none.
     """
 
     run_id: str
@@ -225,15 +253,28 @@ class EpisodeReport:
     achieved_hz: float
     jitter_p99_ms: float
     dropped_batches: int
+    mean_abs_action_diff: float = 0.0
+    reward_primary: float = 0.0
+    reward_penalty: float = 0.0
+    noise_seed: int = 0
+    noise_resamples: int = 0
+    weights_timesteps: int = 0
+    eval_at_step: int = 0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Command:
-    """A lifecycle command to all actors of a run; ``command`` is one of :data:`COMMANDS`."""
+    """A lifecycle command; ``command`` is one of :data:`COMMANDS`.
+
+    ``actor_id`` is ``""`` for every actor of the run (and the learner), or one actor's id. ``seed``
+    is the new noise seed of a ``reseed`` command (0 <= seed < 2**32) and -1 for every other command.
+    """
 
     run_id: str
     command: str
     reason: str
+    actor_id: str = ""
+    seed: int = -1
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

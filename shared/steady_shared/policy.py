@@ -28,12 +28,28 @@ import numpy as np
 
 from steady_shared.gsde import GSDENoise, sde_std
 
-__all__ = ["SUPPORTED_ACTIVATIONS", "PolicyConfig", "SACActorPolicy"]
+__all__ = [
+    "DISTRIBUTIONS",
+    "LOG_STD_MAX",
+    "LOG_STD_MIN",
+    "SUPPORTED_ACTIVATIONS",
+    "PolicyConfig",
+    "SACActorPolicy",
+]
 
 #: Activation names accepted by :class:`PolicyConfig`, matching the torch modules of the same role:
 #: ``nn.ReLU``, ``nn.Tanh``, ``nn.ELU`` (alpha=1), ``nn.LeakyReLU`` (negative_slope=0.01),
 #: ``nn.SiLU`` and ``nn.GELU`` (exact erf form, ``approximate="none"``).
 SUPPORTED_ACTIVATIONS: tuple[str, ...] = ("relu", "tanh", "elu", "leaky_relu", "silu", "gelu")
+
+#: Action distributions of the SAC actors the numpy policy reproduces:
+#: ``sde_latent``: gSDE, the noise is ``latent @ theta`` (``SAC(use_sde=True)``, the default);
+#: ``sde_obs``: the original SDE, the noise is ``obs @ theta`` (``steady_learner.sde_obs``);
+#: ``squashed_gaussian``: SAC's unstructured ``tanh(mu + std(s) * eps)`` (``SAC(use_sde=False)``).
+DISTRIBUTIONS: tuple[str, ...] = ("sde_latent", "sde_obs", "squashed_gaussian")
+
+#: SB3's clamp on the state-dependent log std of the unstructured (``use_sde=False``) SAC actor.
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
 _SQRT_HALF = math.sqrt(0.5)
 _ERF = np.frompyfunc(math.erf, 1, 1)
@@ -53,7 +69,8 @@ class PolicyConfig:
     ``activation`` is one of :data:`SUPPORTED_ACTIVATIONS`; ``clip_mean`` is the Hardtanh bound on
     the mean (0 disables the clip, as in SB3); ``use_expln`` / ``full_std`` are the gSDE std
     options; ``net_arch`` lists the hidden layer sizes of ``latent_pi`` (stored as a tuple so the
-    config is immutable and hashable; any sequence of positive ints is accepted).
+    config is immutable and hashable; any sequence of positive ints is accepted); ``distribution``
+    is one of :data:`DISTRIBUTIONS` (the gSDE options are unused for ``squashed_gaussian``).
     All fields are validated on construction (ValueError naming the field).
     """
 
@@ -62,8 +79,16 @@ class PolicyConfig:
     use_expln: bool
     full_std: bool
     net_arch: Sequence[int]
+    distribution: str = "sde_latent"
 
-    _KEYS: ClassVar[tuple[str, ...]] = ("activation", "clip_mean", "use_expln", "full_std", "net_arch")
+    _KEYS: ClassVar[tuple[str, ...]] = (
+        "activation",
+        "clip_mean",
+        "use_expln",
+        "full_std",
+        "net_arch",
+        "distribution",
+    )
 
     def __post_init__(self) -> None:
         if not isinstance(self.activation, str) or self.activation not in SUPPORTED_ACTIVATIONS:
@@ -91,6 +116,10 @@ class PolicyConfig:
             if not _is_int(size) or size < 1:
                 raise ValueError(f"net_arch must contain positive integers; got {size!r} in {sizes!r}.")
         object.__setattr__(self, "net_arch", tuple(int(s) for s in sizes))
+        if not isinstance(self.distribution, str) or self.distribution not in DISTRIBUTIONS:
+            raise ValueError(
+                f"distribution must be one of {', '.join(DISTRIBUTIONS)}; got {self.distribution!r}."
+            )
 
     def to_dict(self) -> dict[str, str | int | float | bool | list[int]]:
         """Plain JSON/msgpack-friendly form; :meth:`from_dict` inverts it."""
@@ -100,6 +129,7 @@ class PolicyConfig:
             "use_expln": self.use_expln,
             "full_std": self.full_std,
             "net_arch": list(self.net_arch),
+            "distribution": self.distribution,
         }
 
     @classmethod
@@ -119,6 +149,7 @@ class PolicyConfig:
             use_expln=d["use_expln"],
             full_std=d["full_std"],
             net_arch=d["net_arch"],
+            distribution=d["distribution"],
         )
 
 
@@ -184,7 +215,9 @@ class SACActorPolicy:
         self._config = config
         n_hidden = len(config.net_arch)
         expected = [f"latent.{i}.{p}" for i in range(n_hidden) for p in ("weight", "bias")]
-        expected += ["mu.weight", "mu.bias", "log_std"]
+        gaussian = config.distribution == "squashed_gaussian"
+        expected += ["mu.weight", "mu.bias"]
+        expected += ["log_std.weight", "log_std.bias"] if gaussian else ["log_std"]
         missing = [k for k in expected if k not in arrays]
         if missing:
             raise ValueError(f"missing policy array(s): {', '.join(missing)}.")
@@ -216,7 +249,12 @@ class SACActorPolicy:
         latent_dim = in_dim
         self._check_shape(arrs, "mu.weight", (action_dim, latent_dim))
         self._check_shape(arrs, "mu.bias", (action_dim,))
-        self._check_shape(arrs, "log_std", (latent_dim, action_dim if config.full_std else 1))
+        noise_dim = 0 if gaussian else obs_dim if config.distribution == "sde_obs" else latent_dim
+        if gaussian:
+            self._check_shape(arrs, "log_std.weight", (action_dim, latent_dim))
+            self._check_shape(arrs, "log_std.bias", (action_dim,))
+        else:
+            self._check_shape(arrs, "log_std", (noise_dim, action_dim if config.full_std else 1))
 
         low = self._as_float32("action_low", action_low)
         high = self._as_float32("action_high", action_high)
@@ -229,6 +267,11 @@ class SACActorPolicy:
         self._obs_dim = obs_dim
         self._action_dim = action_dim
         self._latent_dim = latent_dim
+        self._noise_dim = noise_dim
+        self._noise_from_obs = config.distribution == "sde_obs"
+        self._arrays = arrs
+        for frozen in arrs.values():
+            frozen.flags.writeable = False
         self._activation = config.activation
         self._clip = config.clip_mean > 0.0
         self._clip_val = np.float32(config.clip_mean)
@@ -238,11 +281,18 @@ class SACActorPolicy:
         self._biases = [arrs[f"latent.{i}.bias"].copy() for i in range(n_hidden)]
         self._mu_wt = np.ascontiguousarray(mu_w.T, dtype=np.float32)
         self._mu_b = arrs["mu.bias"].copy()
-        self._log_std = arrs["log_std"].copy()
+        if gaussian:
+            self._log_std = np.zeros((0, 1), dtype=np.float32)
+            self._ls_wt = np.ascontiguousarray(arrs["log_std.weight"].T, dtype=np.float32)
+            self._ls_b = arrs["log_std.bias"].copy()
+        else:
+            self._log_std = arrs["log_std"].copy()
+            self._ls_wt = np.zeros((latent_dim, 0), dtype=np.float32)
+            self._ls_b = np.zeros(0, dtype=np.float32)
         self._low = low.copy()
         self._high = high.copy()
         self._range = (high - low).astype(np.float32)
-        for frozen in (*self._weights_t, *self._biases, self._mu_wt, self._mu_b, self._log_std):
+        for frozen in (*self._weights_t, *self._biases, self._mu_wt, self._mu_b, self._log_std, self._ls_wt):
             frozen.flags.writeable = False
         for frozen in (self._low, self._high, self._range):
             frozen.flags.writeable = False
@@ -306,9 +356,29 @@ class SACActorPolicy:
         return self._latent_dim
 
     @property
+    def noise_dim(self) -> int:
+        """Rows of the exploration matrix: ``latent_dim`` (gSDE), ``obs_dim`` (original SDE), 0 (none)."""
+        return self._noise_dim
+
+    @property
+    def distribution(self) -> str:
+        """The action distribution (one of :data:`DISTRIBUTIONS`)."""
+        return self._config.distribution
+
+    @property
+    def arrays(self) -> Mapping[str, np.ndarray]:
+        """The weights in torch layout, as given to :meth:`from_arrays` (read-only float32 arrays)."""
+        return self._arrays
+
+    @property
     def log_std(self) -> np.ndarray:
-        """The gSDE ``log_std`` parameter (read-only float32, ``[latent_dim, action_dim or 1]``)."""
+        """The (g)SDE ``log_std`` parameter (read-only float32, ``[noise_dim, action_dim or 1]``)."""
+        self._require_sde("log_std")
         return self._log_std
+
+    def _require_sde(self, what: str) -> None:
+        if not self._noise_dim:
+            raise ValueError(f"{what} exists only for the SDE distributions, not {self.distribution}.")
 
     @property
     def action_low(self) -> np.ndarray:
@@ -322,22 +392,24 @@ class SACActorPolicy:
 
     @property
     def sigma(self) -> np.ndarray:
-        """Std of the exploration matrix, ``[latent_dim, action_dim]`` (SB3's ``actor.get_std()``)."""
+        """Std of the exploration matrix, ``[noise_dim, action_dim]`` (SB3's ``actor.get_std()``)."""
+        self._require_sde("sigma")
         return sde_std(
             self._log_std,
             use_expln=self._config.use_expln,
             full_std=self._config.full_std,
-            latent_dim=self._latent_dim,
+            latent_dim=self._noise_dim,
             action_dim=self._action_dim,
         )
 
     def new_noise(self, seed: int) -> GSDENoise:
         """A :class:`GSDENoise` sized and configured for this policy, seeded with ``seed``."""
+        self._require_sde("new_noise")
         return GSDENoise(
             self._log_std,
             use_expln=self._config.use_expln,
             full_std=self._config.full_std,
-            latent_dim=self._latent_dim,
+            latent_dim=self._noise_dim,
             action_dim=self._action_dim,
             seed=seed,
         )
@@ -354,11 +426,12 @@ class SACActorPolicy:
         return x
 
     def _check_theta(self, exploration_matrix: np.ndarray) -> np.ndarray:
+        self._require_sde("an exploration matrix")
         theta = np.asarray(exploration_matrix, dtype=np.float32)
-        if theta.shape != (self._latent_dim, self._action_dim):
+        if theta.shape != (self._noise_dim, self._action_dim):
             raise ValueError(
                 f"exploration matrix has shape {theta.shape}, "
-                f"expected ({self._latent_dim}, {self._action_dim})."
+                f"expected ({self._noise_dim}, {self._action_dim})."
             )
         return theta
 
@@ -429,12 +502,38 @@ class SACActorPolicy:
             h = self._latent_single(x)
             mu = self._mean(h, self._mu_buf)
             if theta is not None:
-                mu += np.dot(h, theta, out=self._noise_buf)
+                mu += np.dot(x if self._noise_from_obs else h, theta, out=self._noise_buf)
         else:
             h = self._latent_batch(x)
             mu = self._mean(h, None)
             if theta is not None:
-                mu += h @ theta
+                mu += (x if self._noise_from_obs else h) @ theta
+        return self._squash_rescale(mu)
+
+    def mean_std(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pre-tanh mean and state-dependent std of the unstructured (``squashed_gaussian``) actor.
+
+        ``std = exp(clip(W_std latent + b_std, LOG_STD_MIN, LOG_STD_MAX))`` as SB3's ``use_sde=False``
+        actor; new float32 arrays ``[action_dim]`` (or batched).
+        """
+        if self.distribution != "squashed_gaussian":
+            raise ValueError(f"mean_std needs the squashed_gaussian distribution, not {self.distribution}.")
+        x = self._check_obs(obs)
+        h = self._latent_single(x).copy() if x.ndim == 1 else self._latent_batch(x)
+        mu = self._mean(h, None)
+        log_std = h @ self._ls_wt
+        log_std += self._ls_b
+        np.clip(log_std, LOG_STD_MIN, LOG_STD_MAX, out=log_std)
+        return mu, np.exp(log_std)
+
+    def gaussian_action(self, obs: np.ndarray, eps: np.ndarray) -> np.ndarray:
+        """Env-unit unstructured action ``rescale(tanh(mu + std(s) * eps))`` for standard-normal ``eps``."""
+        mu, std = self.mean_std(obs)
+        e = np.asarray(eps, dtype=np.float32)
+        if e.shape != mu.shape:
+            raise ValueError(f"eps has shape {e.shape}, expected {mu.shape}.")
+        std *= e
+        mu += std
         return self._squash_rescale(mu)
 
     def deterministic_action(self, obs: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import zenoh
+from steady_actor.exploration import GSDEExplorer
 from steady_actor.link import ActorLink
 from steady_actor.loop import ControlLoop, LoopSettings
 from steady_shared.codec import encode
@@ -55,9 +56,8 @@ class Recorder(gym.Wrapper[Any, Any, Any, Any]):
     def step(self, action: Any) -> Any:
         loop = self.loop
         assert loop is not None and loop.weights is not None
-        theta = (
-            loop.noise.exploration_matrix if loop.noise is not None and loop.noise.resample_count else None
-        )
+        explorer = loop.explorer
+        theta = explorer.exploration_matrix if isinstance(explorer, GSDEExplorer) else None
         self.steps.append((len(self.steps), loop.weights.version, theta))
         self.actions.append(np.array(action))
         if len(self.steps) in self.inject:

@@ -123,9 +123,10 @@ def test_action_bounds() -> None:
     assert model.action_space.low[0] == -2.0
 
 
-def test_rejects_use_sde_false() -> None:
-    with pytest.raises(ValueError, match="use_sde=True"):
-        export_actor(make_sac(use_sde=False))
+def test_use_sde_false_exports_the_unstructured_actor() -> None:
+    arrays, config = export_actor(make_sac(use_sde=False))
+    assert config.distribution == "squashed_gaussian" and config.clip_mean == 0.0
+    assert "log_std" not in arrays and {"log_std.weight", "log_std.bias"} <= set(arrays)
 
 
 def test_rejects_unsupported_activation() -> None:

@@ -56,7 +56,7 @@ def test_updates_per_step(train_freq: int, gradient_steps: int, expected: float)
         ({"train_freq": [1, "week"]}, "train_freq"),
         ({"gradient_steps": 0}, "gradient_steps"),
         ({"ent_coef": "manual"}, "ent_coef"),
-        ({"use_sde": False}, "use_sde"),
+        ({"use_sde": "yes"}, "use_sde"),
         ({"sde_sample_freq": 0}, "sde_sample_freq"),
         ({"policy_kwargs": "dict(net_arch=[64, -1])"}, "net_arch"),
         ({"policy_kwargs": "dict(optimizer_class=th.optim.SGD)"}, "policy_kwargs"),

@@ -478,7 +478,7 @@ def test_overlong_string_is_malformed() -> None:
 @pytest.mark.parametrize(
     "version, needle",
     [
-        (7, "unknown schema version 7 (this peer speaks 1)"),
+        (7, "unknown schema version 7 (this peer speaks 2)"),
         (0, "unknown schema version 0"),
         (-1, "unknown schema version -1"),
         ("1", "must be an int, got str"),

@@ -419,13 +419,21 @@ def test_config_round_trip() -> None:
         "use_expln": True,
         "full_std": False,
         "net_arch": [64, 32],
+        "distribution": "sde_latent",
     }
     assert PolicyConfig.from_dict(json.loads(json.dumps(d))) == config
     assert hash(PolicyConfig.from_dict(d)) == hash(config)
     assert set(SUPPORTED_ACTIVATIONS) == set(ACTIVATIONS)
 
 
-GOOD = {"activation": "relu", "clip_mean": 2.0, "use_expln": False, "full_std": True, "net_arch": [8]}
+GOOD = {
+    "activation": "relu",
+    "clip_mean": 2.0,
+    "use_expln": False,
+    "full_std": True,
+    "net_arch": [8],
+    "distribution": "sde_latent",
+}
 
 
 @pytest.mark.parametrize(

@@ -71,6 +71,11 @@ def make_env(
         except gym.error.Error as error:
             raise EnvSpecError(f"cannot make env {spec!r}: {error}") from None
     for wrapper_path in wrappers or []:
+        if ":" not in wrapper_path:  # a registered name: `name` or `name,key=value,...`
+            from .wrappers import make_named_wrapper
+
+            env = make_named_wrapper(env, wrapper_path)
+            continue
         wrapper = load_object(wrapper_path)
         if not callable(wrapper):
             raise EnvSpecError(f"wrapper {wrapper_path!r} is not callable")

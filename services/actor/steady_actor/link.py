@@ -101,6 +101,15 @@ class ActorLink:
         self.outbox = Outbox(queue_capacity)
         self.reply: HelloReply | None = None
         self.stop_requested = threading.Event()
+        """Set by a stop or an estop command: finish after the current step."""
+        self.estop = threading.Event()
+        """Set by an estop command: hold the safe action and stop stepping at once."""
+        self.paused = threading.Event()
+        """Set while the run is paused (pause ... resume)."""
+        self.estop_at = 0.0
+        """perf_counter time the estop command arrived (0: none)."""
+        self.reseed_to: int | None = None
+        """A noise seed from a reseed command, taken by the loop at its next episode start."""
         self.sent_batches = 0
         self.sent_transitions = 0
         self.sent_reports = 0
@@ -226,9 +235,21 @@ class ActorLink:
         except ProtocolError as error:
             self._log.warning("command", f"ignored an unreadable command: {error}")
             return
-        if command.command == "stop":
-            log.info("learner asked to stop: %s", command.reason)
+        if command.run_id != self.hello.run_id or command.actor_id not in ("", self.hello.actor_id):
+            return
+        log.info("command %s: %s", command.command, command.reason)
+        if command.command == "estop":
+            self.estop_at = time.perf_counter()
+            self.estop.set()
             self.stop_requested.set()
+        elif command.command == "stop":
+            self.stop_requested.set()
+        elif command.command == "pause":
+            self.paused.set()
+        elif command.command == "resume":
+            self.paused.clear()
+        elif command.command == "reseed":
+            self.reseed_to = command.seed
 
     def _receive_loop(self) -> None:
         while not self._closing.is_set():

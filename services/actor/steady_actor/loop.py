@@ -1,14 +1,26 @@
-"""The actor's fixed-rate control loop: observe, act with the local policy and gSDE noise, step, record.
+"""The actor's fixed-rate control loop: observe, act with the local policy and its exploration, step,
+record.
 
-Per step the loop does only local work: the policy forward pass, the noise product, env.step, copying
-the transition into a preallocated batch and, when a batch is due, handing it to the outbox (which
-never blocks). New weights are swapped in by reference at the configured point:
+Per step the loop does only local work: the policy forward pass, the exploration strategy
+(`exploration.py`, chosen by the run), env.step, copying the transition into a preallocated batch and,
+when a batch is due, handing it to the outbox (which never blocks). New weights are swapped in by
+reference at the configured point:
   - "immediate": at the next step;
-  - "resample": at the next noise resample (the exploration matrix and the policy change together);
+  - "resample": at the next noise resample (the exploration noise and the policy change together);
   - "episode": at the next episode start.
 Warm-up follows SB3: uniform random actions until the run has `learning_starts` steps (estimated from
 the installed weights' step count plus this actor's steps since), unless the run asks for gSDE at
 warm-up (`use_sde_at_warmup`).
+
+Evaluation is deterministic, mu(s), for every strategy. An evaluation actor (role "eval") sends no
+transitions: each time the newest weights pass a multiple of the run's `eval_every_steps` it runs
+`eval_episodes` episodes with those weights, tagged with that step. A training actor can do the same
+between its training episodes (`eval_between_episodes`).
+
+Commands: stop ends after the current step; pause holds the safe action and waits (the paused
+episode ends there, and a new one starts on resume); estop holds the safe action at once and stops
+stepping for good. The safe action is the env's `safe_action` attribute if it has one, else zero
+clipped into the action bounds.
 """
 
 from __future__ import annotations
@@ -22,11 +34,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from steady_shared.continuity import ContinuityMeter
-from steady_shared.gsde import GSDENoise, NoiseSchedule
-from steady_shared.messages import EpisodeReport, HelloReply, PolicyWeights
+from steady_shared.messages import ROLES, EpisodeReport, HelloReply, PolicyWeights
 from steady_shared.policy import SACActorPolicy
 
 from .batching import BatchBuilder
+from .exploration import make_explorer
 from .link import ActorLink
 from .realtime import RealtimeSettings
 from .timing import RateKeeper, TickStats
@@ -57,6 +69,14 @@ class LoopSettings:
     eval_every_episodes: int = 0
     """Run deterministic evaluation episodes after every this many training episodes (0: never)."""
     eval_episodes: int = 5
+    role: str = "train"
+    """train: explore and send transitions; eval: only evaluate the run's weights (never sends data)."""
+    eval_between_episodes: bool = False
+    """A training actor that also runs the run's step-based evaluations between its episodes."""
+    eval_every_steps: int | None = None
+    """Evaluation interval in run steps; None: the run's (from the learner's hello reply)."""
+    noise_seed: int | None = None
+    """Seed of the exploration noise stream; None: `seed`."""
     sync_at_reset: bool = False
     """At each episode end, wait for weights trained on this actor's steps (the paper's episodic
     protocol, where the robot waits while the learner trains). Bounded by sync_timeout_s."""
@@ -79,6 +99,10 @@ class LoopSettings:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.eval_episodes < 1:
             raise ValueError(f"eval_episodes must be >= 1, got {self.eval_episodes}")
+        if self.role not in ROLES:
+            raise ValueError(f"role must be one of {', '.join(sorted(ROLES))}, got {self.role!r}")
+        if self.eval_every_steps is not None and self.eval_every_steps < 0:
+            raise ValueError(f"eval_every_steps must be >= 0, got {self.eval_every_steps}")
 
 
 class ControlLoop:
@@ -102,10 +126,26 @@ class ControlLoop:
         self.high = action_space.high.astype(np.float32)
         self.learning_starts = reply.learning_starts
         self.use_sde_at_warmup = reply.use_sde_at_warmup
-        freq = settings.sde_sample_freq if settings.sde_sample_freq is not None else reply.sde_sample_freq
-        self.schedule = NoiseSchedule(freq)
-        self.noise: GSDENoise | None = None
-        """Made with the first weights (it needs their log_std); one seeded stream for the whole run."""
+        self.explorer = make_explorer(
+            reply.exploration,
+            reply.exploration_params,
+            seed=settings.noise_seed if settings.noise_seed is not None else settings.seed,
+            low=self.low,
+            high=self.high,
+            control_hz=settings.control_hz,
+            env_dt=env_step_s(env),
+            sample_freq=settings.sde_sample_freq,
+            run_sample_freq=reply.sde_sample_freq,
+        )
+        """One seeded noise stream for the whole run (until a reseed command)."""
+        self.eval_every_steps = (
+            settings.eval_every_steps if settings.eval_every_steps is not None else reply.eval_every_steps
+        )
+        self.eval_episodes_per_point = reply.eval_episodes
+        self._next_eval_point = self.eval_every_steps
+        self.evaluations_run = 0
+        self.safe_action = safe_action(env, self.low, self.high)
+        self.estop_reaction_ms: float | None = None
         self.random = np.random.default_rng([settings.seed, 1])
         self.policy: SACActorPolicy | None = None
         self.weights: PolicyWeights | None = None
@@ -125,8 +165,8 @@ class ControlLoop:
         self.versions_installed: list[int] = []
         self._steps_at_install = 0
         self._batch_started = 0.0
-        self._needs_matrix = True
-        """Warm-up can end mid-episode: the first gSDE step then draws a matrix at once."""
+        self._primary = 0.0
+        self._penalty = 0.0
         self._reset_seed: int | None = settings.seed
         self._ticking_s = 0.0
         self._tick_intervals = 0
@@ -141,10 +181,7 @@ class ControlLoop:
         self.policy, self.weights = ready
         self.versions_installed.append(self.weights.version)
         self._steps_at_install = self.steps_total
-        if self.noise is None:
-            self.noise = self.policy.new_noise(self.settings.seed)
-        else:
-            self.noise.set_log_std(self.policy.log_std)
+        self.explorer.on_policy(self.policy)
 
     @property
     def warming_up(self) -> bool:
@@ -162,19 +199,70 @@ class ControlLoop:
     def policy_version(self) -> int:
         return -1 if self.warming_up or self.weights is None else self.weights.version
 
+    @property
+    def run_steps(self) -> int:
+        """This actor's estimate of the run's step count (see `warming_up`)."""
+        if self.weights is None:
+            return 0
+        return self.weights.num_timesteps + self.steps_total - self._steps_at_install
+
     # -- episodes --------------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         settings = self.settings
         settings.realtime.apply()  # this thread only: the sender and receiver threads already run
         self._swap()
+        if settings.role == "eval":
+            self._evaluation_loop()
+            return self.summary()
         while not self._should_stop():
+            self._wait_while_paused()
+            if self._should_stop():
+                break
             self._episode(deterministic=False)
             if settings.eval_every_episodes and self.episodes % settings.eval_every_episodes == 0:
                 for _ in range(settings.eval_episodes):
                     if self._should_stop(ignore_limits=True) or self.policy is None:
                         break
                     self._episode(deterministic=True)
+            if (
+                settings.eval_between_episodes
+                and self.eval_every_steps
+                and self.run_steps >= self._next_eval_point
+            ):
+                self._evaluate_point(self.run_steps)
         return self.summary()
+
+    def _evaluation_loop(self) -> None:
+        """Role eval: evaluate the newest weights each time they pass the next evaluation point."""
+        if not self.eval_every_steps:
+            raise ValueError("an evaluation actor needs the run (or --eval-every-steps) to set an interval")
+        while not self._should_stop(ignore_limits=True):
+            self._wait_while_paused()
+            self._swap()
+            if self.weights is not None and self.weights.num_timesteps >= self._next_eval_point:
+                self._evaluate_point(self.weights.num_timesteps)
+            else:
+                time.sleep(0.005)
+
+    def _evaluate_point(self, steps: int) -> None:
+        """`eval_episodes` deterministic episodes with the current weights, tagged with the newest
+        evaluation point at or below `steps` (points passed in between are skipped)."""
+        every = self.eval_every_steps
+        point = (steps // every) * every
+        for _ in range(self.eval_episodes_per_point):
+            if self._should_stop(ignore_limits=True) or self.policy is None:
+                return
+            self._episode(deterministic=True, eval_at_step=point, swap=False)
+        self._next_eval_point = point + every
+        self.evaluations_run += 1
+
+    def _wait_while_paused(self) -> None:
+        while self.link.paused.is_set() and not self._should_stop(ignore_limits=True):
+            time.sleep(0.01)
+
+    def _hold_safe_action(self) -> None:
+        """Send the safe action once (a robot env holds its last command) and stop stepping."""
+        self.env.step(self.safe_action)
 
     def _should_stop(self, *, ignore_limits: bool = False) -> bool:
         if self.stop.is_set() or self.link.stop_requested.is_set():
@@ -187,26 +275,40 @@ class ControlLoop:
             or (settings.max_episodes and self.episodes >= settings.max_episodes)
         )
 
-    def _episode(self, *, deterministic: bool) -> None:
-        self._swap()  # an episode start is a swap point in every mode
+    def _episode(self, *, deterministic: bool, eval_at_step: int = 0, swap: bool = True) -> None:
+        if swap:
+            self._swap()  # an episode start is a swap point in every mode
+        if not deterministic:
+            if self.link.reseed_to is not None:
+                self.explorer.reseed(self.link.reseed_to)
+                self.link.reseed_to = None
+            self.explorer.start_episode()
         obs, _ = self.env.reset(seed=self._reset_seed)
         self._reset_seed = None
         obs = np.asarray(obs, dtype=np.float32)
         self.meter.reset()
+        self._primary = self._penalty = 0.0
         self.episode_ticks.reset()
         self.rate.restart()
         episode_return, length = 0.0, 0
         done = False
         while not done:
             lateness = self.rate.wait()
+            if self.link.estop.is_set() or self.link.paused.is_set():
+                self._hold_safe_action()
+                if self.link.estop.is_set() and self.estop_reaction_ms is None and self.link.estop_at:
+                    self.estop_reaction_ms = (time.perf_counter() - self.link.estop_at) * 1000.0
+                break
             now = time.perf_counter()
             self.episode_ticks.add(now, lateness)
             self.run_ticks.add(now, lateness)
             action = self._choose(obs, length, deterministic)
-            next_obs, reward, terminated, truncated, _ = self.env.step(action)
+            next_obs, reward, terminated, truncated, info = self.env.step(action)
             next_obs = np.asarray(next_obs, dtype=np.float32)
             self.meter.update(action)
             episode_return += float(reward)
+            self._primary += float(info.get("reward_primary", reward))
+            self._penalty += float(info.get("reward_penalty", 0.0))
             length += 1
             done = bool(terminated or truncated)
             if not deterministic:
@@ -223,26 +325,22 @@ class ControlLoop:
             self._ticking_s += self.episode_ticks.span_s()
             if len(self.batch):
                 self.link.send(self.batch.take())
-        self._report(deterministic, length, episode_return)
+        if length == 0:
+            return  # paused or stopped before the first step: nothing to report
+        self._report(deterministic, length, episode_return, eval_at_step)
         if not deterministic and self.settings.sync_at_reset:
             self._await_fresh_weights()
 
     def _choose(self, obs: np.ndarray, step: int, deterministic: bool) -> np.ndarray:
+        if deterministic and self.policy is not None:
+            return self.policy.act(obs, None)  # evaluation keeps its weights for the whole episode
         if self.settings.swap_at == "immediate" or self.warming_up:
             self._swap()  # while warming up there is no smooth noise to disturb: take weights at once
-        policy = self.policy
-        if deterministic and policy is not None:
-            return policy.act(obs, None)
-        if self.warming_up or policy is None or self.noise is None:
+        if self.warming_up or self.policy is None:
             return self.random.uniform(self.low, self.high).astype(np.float32)
-        if self.schedule.should_resample(step) or self._needs_matrix:
-            if self.settings.swap_at == "resample" and step > 0:
-                self._swap()
-                policy = self.policy
-                assert policy is not None
-            self.noise.resample()
-            self._needs_matrix = False
-        return policy.act(obs, self.noise.exploration_matrix)
+        if self.settings.swap_at == "resample" and step > 0 and self.explorer.resample_due(step):
+            self._swap()
+        return self.explorer.action(self.policy, obs, step)
 
     def _record(
         self,
@@ -264,7 +362,7 @@ class ControlLoop:
         if batch.full or now - self._batch_started >= self.settings.flush_interval_s:
             self.link.send(batch.take())
 
-    def _report(self, deterministic: bool, length: int, episode_return: float) -> None:
+    def _report(self, deterministic: bool, length: int, episode_return: float, eval_at_step: int) -> None:
         report = EpisodeReport(
             run_id=self.batch.run_id,
             actor_id=self.batch.actor_id,
@@ -279,6 +377,13 @@ class ControlLoop:
             achieved_hz=self.episode_ticks.achieved_hz(),
             jitter_p99_ms=self.episode_ticks.jitter_p99_ms() if self.settings.control_hz > 0 else 0.0,
             dropped_batches=self.link.outbox.dropped_batches,
+            mean_abs_action_diff=self.meter.mean_abs_diff,
+            reward_primary=self._primary,
+            reward_penalty=self._penalty,
+            noise_seed=self.explorer.noise_seed,
+            noise_resamples=self.explorer.resamples,
+            weights_timesteps=self._acting_timesteps(deterministic),
+            eval_at_step=eval_at_step,
         )
         self.report_seq += 1
         self.link.send(report)
@@ -291,6 +396,12 @@ class ControlLoop:
             report.continuity_cost,
             report.achieved_hz,
         )
+
+    def _acting_timesteps(self, deterministic: bool) -> int:
+        """Learner steps of the weights that chose this episode's actions (0: warm-up random)."""
+        if self.weights is None or (not deterministic and self.warming_up):
+            return 0
+        return self.weights.num_timesteps
 
     def _await_fresh_weights(self) -> None:
         deadline = time.monotonic() + self.settings.sync_timeout_s
@@ -313,7 +424,13 @@ class ControlLoop:
             "batches_created": self.batch.next_seq,
             "weights_version": self.weights.version if self.weights is not None else -1,
             "weights_versions_installed": self.versions_installed,
-            "noise_resamples": self.noise.resample_count if self.noise is not None else 0,
+            "role": self.settings.role,
+            "exploration": self.explorer.name,
+            "noise_seed": self.explorer.noise_seed,
+            "noise_resamples": self.explorer.resamples,
+            "evaluations_run": self.evaluations_run,
+            "estopped": self.link.estop.is_set(),
+            "estop_reaction_ms": self.estop_reaction_ms,
             "sync_timeouts": self.sync_timeouts,
             "rate_overruns": self.rate.overruns,
             "rt_priority": self.settings.realtime.priority,
@@ -323,3 +440,23 @@ class ControlLoop:
             "jitter_p99_ms": float(np.percentile(np.abs(late), 99) * 1000) if len(late) else 0.0,
             "jitter_max_ms": float(np.max(np.abs(late)) * 1000) if len(late) else 0.0,
         }
+
+
+def env_step_s(env: gym.Env[Any, Any]) -> float | None:
+    """The env's own step duration: `dt` if it has one, else 1 / metadata's render_fps, else None."""
+    dt = getattr(env.unwrapped, "dt", None)
+    if isinstance(dt, int | float) and dt > 0:
+        return float(dt)
+    fps = env.metadata.get("render_fps")
+    return 1.0 / float(fps) if isinstance(fps, int | float) and fps > 0 else None
+
+
+def safe_action(env: gym.Env[Any, Any], low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """The action held on pause and emergency stop: the env's `safe_action`, else 0 clipped to bounds."""
+    given = getattr(env.unwrapped, "safe_action", None)
+    if given is not None:
+        action = np.asarray(given, dtype=np.float32)
+        if action.shape != low.shape or not np.all((action >= low) & (action <= high)):
+            raise ValueError(f"the env's safe_action {action} must lie within the action bounds")
+        return action
+    return np.clip(np.zeros_like(low), low, high).astype(np.float32)

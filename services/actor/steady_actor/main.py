@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import threading
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from steady_shared.messages import ActorHello, BoxSpace
+from steady_shared.messages import ROLES, ActorHello, BoxSpace
 from steady_shared.session import add_zenoh_arguments, open_session, zenoh_settings_from_args
 from steady_shared.signals import stop_event
 
@@ -49,7 +50,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--control-hz", type=float, default=0.0, help="Control rate; 0 = as fast as possible."
     )
-    parser.add_argument("--seed", type=int, default=0, help="Seeds the env, warm-up actions and gSDE noise.")
+    parser.add_argument("--seed", type=int, default=0, help="Seeds the env, warm-up actions and the noise.")
+    parser.add_argument(
+        "--noise-seed", type=int, default=None, help="Seed of the noise stream (default --seed)."
+    )
+    parser.add_argument(
+        "--role",
+        choices=sorted(ROLES),
+        default="train",
+        help="train: explore and send transitions; eval: only evaluate the run's weights.",
+    )
+    parser.add_argument(
+        "--exploration",
+        default="auto",
+        help="The exploration strategy this actor expects; auto (default) follows the run's.",
+    )
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--flush-interval-s", type=float, default=0.05)
     parser.add_argument(
@@ -63,6 +78,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-episodes", type=int, default=0)
     parser.add_argument("--eval-every-episodes", type=int, default=0)
     parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument(
+        "--eval-every-steps",
+        type=int,
+        default=None,
+        help="Override the run's evaluation interval (run steps).",
+    )
+    parser.add_argument(
+        "--eval-between-episodes",
+        action="store_true",
+        help="Also run the run's step-based evaluations between this actor's training episodes.",
+    )
     parser.add_argument(
         "--sync-at-reset",
         action="store_true",
@@ -83,9 +109,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def registration_argv(argv: list[str]) -> list[str]:
+    """`--api-url URL --token T --run-id R`: ask the api for this actor's assignment and return the
+    steady-actor arguments it gives, followed by the caller's own (which therefore take precedence)."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--api-url")
+    pre.add_argument("--token", default=os.environ.get("STEADY_TOKEN"))
+    pre.add_argument("--run-id")
+    pre.add_argument("--actor-id")
+    known, rest = pre.parse_known_args(argv)
+    if not known.api_url:
+        return argv
+    if not known.token or not known.run_id:
+        raise SystemExit("steady-actor: --api-url needs --token (or STEADY_TOKEN) and --run-id")
+    from .register import assignment_args
+
+    try:
+        assigned = assignment_args(known.api_url, known.token, known.run_id, actor_id=known.actor_id)
+    except (OSError, ValueError) as error:
+        raise SystemExit(f"steady-actor: registration with {known.api_url} failed: {error}") from None
+    return [*assigned, *rest]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(registration_argv(sys.argv[1:] if argv is None else argv))
     logging.basicConfig(
         level=logging.INFO, format=f"%(asctime)s actor {args.actor_id} %(levelname)s %(message)s"
     )
@@ -103,6 +151,10 @@ def main(argv: list[str] | None = None) -> int:
             max_episodes=args.max_episodes,
             eval_every_episodes=args.eval_every_episodes,
             eval_episodes=args.eval_episodes,
+            role=args.role,
+            eval_between_episodes=args.eval_between_episodes,
+            eval_every_steps=args.eval_every_steps,
+            noise_seed=args.noise_seed,
             sync_at_reset=args.sync_at_reset,
             sync_timeout_s=args.sync_timeout_s,
             seed=args.seed,
@@ -145,9 +197,10 @@ def run_actor(
         observation_space=BoxSpace.of(obs_space.low, obs_space.high),
         action_space=BoxSpace.of(act_space.low, act_space.high),
         control_hz=float(args.control_hz),
-        exploration="gsde",
+        exploration=args.exploration,
         sde_sample_freq=args.sde_sample_freq if args.sde_sample_freq is not None else 0,
-        seed=args.seed,
+        seed=args.noise_seed if args.noise_seed is not None else args.seed,
+        role=args.role,
     )
     session = open_session(zenoh_settings)
     try:
@@ -163,10 +216,15 @@ def run_actor(
             log.info("joined run %s (learner weights version %d)", args.run_id, reply.weights_version)
             link.start()
             link.fetch_latest_weights(timeout_s=2.0)
-            needs_weights = reply.use_sde_at_warmup or reply.learning_starts == 0
+            needs_weights = reply.use_sde_at_warmup or reply.learning_starts == 0 or args.role == "eval"
             if needs_weights and not link.wait_for_weights(args.hello_timeout_s):
                 raise TimeoutError("no weights arrived from the learner")
-            loop = ControlLoop(env, link, reply, loop_settings, stop)
+            try:
+                loop = ControlLoop(env, link, reply, loop_settings, stop)
+            except ValueError as error:
+                raise HelloRefused(
+                    f"cannot run the run's exploration {reply.exploration!r}: {error}"
+                ) from None
             summary = loop.run()
         finally:
             link.close()

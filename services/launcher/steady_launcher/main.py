@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from steady_shared.exploration import STRATEGIES
 from steady_shared.session import ZenohSettings, open_session
 from steady_shared.signals import stop_event
 
@@ -54,6 +55,34 @@ def build_parser() -> argparse.ArgumentParser:
         "--sync-at-reset", action="store_true", help="Actors wait for fresh weights at reset."
     )
     parser.add_argument("--eval-every-episodes", type=int, default=0)
+    parser.add_argument(
+        "--exploration",
+        choices=sorted(STRATEGIES),
+        default=None,
+        help="Exploration strategy (default: gsde).",
+    )
+    parser.add_argument(
+        "-e",
+        "--exploration-param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="e.g. sample_freq=8",
+    )
+    parser.add_argument(
+        "--eval-every-steps",
+        type=int,
+        default=0,
+        help="Deterministic evaluation every N run steps by a dedicated evaluation actor (0: none).",
+    )
+    parser.add_argument("--eval-episodes", type=int, default=5, help="Episodes per evaluation.")
+    parser.add_argument(
+        "--wrapper",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="Env wrapper for every actor (repeatable).",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--port", type=int, default=0, help="Loopback port for the learner (0: pick one).")
     parser.add_argument("--torch-threads", type=int, default=1)
@@ -81,25 +110,34 @@ def learner_command(args: argparse.Namespace, run_id: str, run_dir: Path, endpoi
         command += ["-p", override]
     if args.total_timesteps:
         command += ["-p", f"n_timesteps={args.total_timesteps}"]
+    if args.exploration:
+        command += ["--exploration", args.exploration]
+    for param in args.exploration_param:
+        command += ["-e", param]
+    if args.eval_every_steps:
+        command += flags(eval_every_steps=args.eval_every_steps, eval_episodes=args.eval_episodes)
     return command
 
 
 def actor_command(
-    args: argparse.Namespace, run_id: str, run_dir: Path, endpoint: str, index: int
+    args: argparse.Namespace, run_id: str, run_dir: Path, endpoint: str, index: int, role: str = "train"
 ) -> list[str]:
-    actor_id = f"actor-{index}"
+    actor_id = f"actor-{index}" if role == "train" else f"eval-{index}"
     command = flags(
+        role=role,
         run_id=run_id,
         actor_id=actor_id,
         env=args.env,
         zenoh_connect=endpoint,
         zenoh_listen="tcp/127.0.0.1:0",
-        seed=args.seed * 1000 + index + 1,
+        seed=args.seed * 1000 + index + 1 + (500 if role == "eval" else 0),
         control_hz=args.control_hz,
         summary_file=run_dir / f"{actor_id}.json",
         eval_every_episodes=args.eval_every_episodes,
     )
-    return [*command, "--sync-at-reset"] if args.sync_at_reset else command
+    for wrapper in args.wrapper:
+        command += ["--wrapper", wrapper]
+    return [*command, "--sync-at-reset"] if args.sync_at_reset and role == "train" else command
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -119,6 +157,12 @@ def main(argv: list[str] | None = None) -> int:
         start(f"actor-{i}", "steady_actor.main", actor_command(args, run_id, run_dir, endpoint, i), logs)
         for i in range(args.actors)
     ]
+    if args.eval_every_steps:
+        actors.append(
+            start(
+                "eval-0", "steady_actor.main", actor_command(args, run_id, run_dir, endpoint, 0, "eval"), logs
+            )
+        )
     session = open_session(ZenohSettings(connect=(endpoint,), listen=("tcp/127.0.0.1:0",)))
     view = ProgressView(session, run_id)
     failed: Child | None = None
@@ -163,12 +207,26 @@ def print_summary(run_dir: Path, interrupted: bool) -> None:
         f"rejected {counters.get('transport/rejected', 0)}, {learner['wall_s']:.0f} s"
     )
     metrics = learner.get("metrics", {})
+    smoothness = learner.get("smoothness", {})
+    for kind in ("train", "eval"):
+        means = smoothness.get(kind, {})
+        if means.get("episodes"):
+            print(
+                f"{kind} episodes: {means['episodes']}, mean return {means['episode_return']:.1f}, "
+                f"continuity cost {means['continuity_cost']:.2f}, "
+                f"mean |delta a| {means['mean_abs_action_diff']:.3f}"
+            )
+    for evaluation in learner.get("evaluations", [])[-3:]:
+        print(
+            f"evaluation at {evaluation['num_timesteps']} steps: return {evaluation['mean_return']:.1f} "
+            f"+/- {evaluation['std_return']:.1f} ({evaluation['episodes']} episodes)"
+        )
     if "rollout/ep_rew_last10" in metrics:
         print(
             f"last 10 training episodes: return {metrics['rollout/ep_rew_last10']:.1f}, "
             f"continuity cost {metrics['rollout/continuity_cost_last10']:.2f}"
         )
-    for actor_file in sorted(run_dir.glob("actor-*.json")):
+    for actor_file in sorted([*run_dir.glob("actor-*.json"), *run_dir.glob("eval-*.json")]):
         actor = json.loads(actor_file.read_text())
         print(
             f"{actor_file.stem}: {actor['steps_total']} steps, {actor['episodes']} episodes, "

@@ -1,4 +1,8 @@
-"""Export the actor of a stable-baselines3 SAC (gSDE) model for the actors' numpy policy.
+"""Export the actor of a stable-baselines3 SAC model for the actors' numpy policy.
+
+Three actors are supported, one per :data:`~steady_shared.policy.DISTRIBUTIONS`: gSDE
+(``use_sde=True``), the observation-input SDE actor of :mod:`steady_learner.sde_obs`, and SAC's
+unstructured squashed Gaussian (``use_sde=False``, whose std comes from a ``log_std`` Linear layer).
 
 :func:`export_actor` reads ``model.actor`` and returns the float32 arrays and the
 :class:`~steady_shared.policy.PolicyConfig` that :meth:`SACActorPolicy.from_arrays
@@ -14,8 +18,11 @@ import torch
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.sac.policies import Actor
 from steady_shared.policy import PolicyConfig
 from torch import nn
+
+from .sde_obs import ObsSDEActor
 
 __all__ = ["action_bounds", "activation_name", "export_actor"]
 
@@ -67,11 +74,12 @@ def export_actor(model: SAC) -> tuple[dict[str, np.ndarray], PolicyConfig]:
     """Copy ``model.actor`` into numpy arrays plus the config describing its structure.
 
     Array names: ``latent.{i}.weight`` / ``latent.{i}.bias`` for hidden layer ``i`` of
-    ``latent_pi`` (torch layout ``[out, in]``), ``mu.weight``, ``mu.bias`` and ``log_std``.  All are
-    fresh float32 copies, safe to ship while training goes on.
+    ``latent_pi`` (torch layout ``[out, in]``), ``mu.weight``, ``mu.bias`` and ``log_std`` (SDE
+    actors) or ``log_std.weight`` / ``log_std.bias`` (the unstructured actor).  All are fresh float32
+    copies, safe to ship while training goes on.
 
-    Raises ValueError when the model is not a gSDE SAC the numpy policy can reproduce: not a SAC,
-    ``use_sde=False``, observations that are not a 1-D Box (images, dicts, discrete), a features
+    Raises ValueError when the model is not a SAC the numpy policy can reproduce: not a SAC,
+    observations that are not a 1-D Box (images, dicts, discrete), a features
     extractor other than ``FlattenExtractor``, an unsupported or mixed activation, linear layers
     without bias, or extra modules in ``latent_pi`` / ``mu``.
     """
@@ -79,9 +87,13 @@ def export_actor(model: SAC) -> tuple[dict[str, np.ndarray], PolicyConfig]:
         raise ValueError(f"export_actor expects a stable_baselines3 SAC model, got {type(model).__name__}.")
     actor = model.actor
     if not actor.use_sde:
-        raise ValueError(
-            "export_actor needs a SAC trained with use_sde=True; this model uses unstructured noise."
-        )
+        distribution = "squashed_gaussian"
+    elif type(actor) is ObsSDEActor:
+        distribution = "sde_obs"
+    elif type(actor) is Actor:
+        distribution = "sde_latent"
+    else:
+        raise ValueError(f"the numpy policy does not know the actor class {type(actor).__name__}.")
     obs_space = model.observation_space
     if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
         raise ValueError(
@@ -124,7 +136,7 @@ def export_actor(model: SAC) -> tuple[dict[str, np.ndarray], PolicyConfig]:
             activation = "relu"
 
     mu = actor.mu
-    clip_mean = float(actor.clip_mean)
+    clip_mean = float(actor.clip_mean) if actor.use_sde else 0.0  # SB3 clips the mean only with gSDE
     if isinstance(mu, nn.Sequential):
         parts = list(mu)
         if (
@@ -148,7 +160,14 @@ def export_actor(model: SAC) -> tuple[dict[str, np.ndarray], PolicyConfig]:
         raise ValueError("actor.mu's Linear layer must have a bias.")
     arrays["mu.weight"] = _array(mu_linear.weight)
     arrays["mu.bias"] = _array(mu_linear.bias)
-    arrays["log_std"] = _array(actor.log_std)
+    if distribution == "squashed_gaussian":
+        log_std = actor.log_std
+        if type(log_std) is not nn.Linear or log_std.bias is None:
+            raise ValueError(f"actor.log_std must be an nn.Linear with bias, got {log_std}.")
+        arrays["log_std.weight"] = _array(log_std.weight)
+        arrays["log_std.bias"] = _array(log_std.bias)
+    else:
+        arrays["log_std"] = _array(actor.log_std)
 
     config = PolicyConfig(
         activation=activation,
@@ -156,6 +175,7 @@ def export_actor(model: SAC) -> tuple[dict[str, np.ndarray], PolicyConfig]:
         use_expln=bool(actor.use_expln),
         full_std=bool(actor.full_std),
         net_arch=net_arch,
+        distribution=distribution,
     )
     return arrays, config
 

@@ -40,8 +40,9 @@ class ActorRecord:
 class Ingest:
     """Validates payloads from actors against the run's spaces and keeps the transport counters."""
 
-    def __init__(self, run_id: str, *, max_message_bytes: int) -> None:
+    def __init__(self, run_id: str, *, max_message_bytes: int, exploration: str = "gsde") -> None:
         self.run_id = run_id
+        self.exploration = exploration
         self.max_message_bytes = max_message_bytes
         self.observation_space: BoxSpace | None = None
         self.action_space: BoxSpace | None = None
@@ -65,6 +66,12 @@ class Ingest:
             return hello, self._reject(
                 "wrong_run", f"actor {hello.actor_id} belongs to run {hello.run_id!r}, not {self.run_id!r}"
             )
+        if hello.exploration not in ("auto", self.exploration):
+            return hello, self._reject(
+                "exploration_mismatch",
+                f"actor {hello.actor_id} asks for exploration {hello.exploration!r} but this run explores "
+                f"with {self.exploration!r} (ask for 'auto' to follow the run)",
+            )
         if self.observation_space is None or self.action_space is None:
             self.fix_spaces(hello.observation_space, hello.action_space)
         elif hello.observation_space != self.observation_space or hello.action_space != self.action_space:
@@ -85,6 +92,10 @@ class Ingest:
         else:
             record.hello = hello  # a reconnecting actor keeps its sequence accounting
         return hello, ""
+
+    def actor_ids(self, *, role: str) -> list[str]:
+        """Admitted actors with this role (train or eval), sorted."""
+        return sorted(a for a, record in self.actors.items() if record.hello.role == role)
 
     # -- data ------------------------------------------------------------------------------------
     def accept_batch(self, payload: bytes, key_actor: str | None = None) -> TransitionBatch | None:

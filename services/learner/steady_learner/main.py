@@ -5,11 +5,18 @@ from __future__ import annotations
 import logging
 import sys
 
+from steady_shared.exploration import Exploration
 from steady_shared.signals import on_stop_signals
 
-from .params import ParamsError, load_params
+from .params import ParamsError, SACParams, load_params
 from .service import Learner
-from .settings import build_parser, settings_from_args
+from .settings import LearnerSettings, build_parser, settings_from_args
+
+
+def run_exploration(settings: LearnerSettings, params: SACParams) -> Exploration:
+    """The run's strategy: the flag, or what the hyperparameters imply (use_sde: gsde, else gaussian)."""
+    name = settings.exploration or ("gsde" if params.use_sde else "gaussian")
+    return Exploration.parse(name, settings.exploration_params, sde_sample_freq=params.sde_sample_freq)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -19,9 +26,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         settings = settings_from_args(args)
         params = load_params(args.hyperparams, args.param, env_id=args.env_id)
+        exploration = run_exploration(settings, params)
     except (ParamsError, ValueError) as error:
         parser.error(str(error))
-    learner = Learner(settings, params)
+    learner = Learner(settings, params, exploration)
 
     on_stop_signals(learner.stop)
     summary = learner.run()

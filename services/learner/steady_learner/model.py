@@ -12,9 +12,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from stable_baselines3 import SAC
+from steady_shared.exploration import Exploration
 from steady_shared.messages import BoxSpace
 
 from .params import SACParams
+from .sde_obs import ObsSDESACPolicy
 
 
 class SpacesOnlyEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -45,6 +47,7 @@ def spaces_env(observation_space: BoxSpace, action_space: BoxSpace) -> SpacesOnl
 
 def build_sac(
     params: SACParams,
+    exploration: Exploration,
     observation_space: BoxSpace,
     action_space: BoxSpace,
     *,
@@ -52,15 +55,19 @@ def build_sac(
     tensorboard_log: Path | None,
     device: str = "auto",
 ) -> SAC:
-    """A fresh SAC(use_sde=True) model for these spaces and hyperparameters."""
+    """A fresh SAC model for these spaces and hyperparameters, with the policy `exploration` trains:
+    gSDE (`use_sde=True`), the observation-input SDE policy, or SAC's unstructured Gaussian."""
+    policy: str | type[ObsSDESACPolicy] = (
+        ObsSDESACPolicy if exploration.distribution == "sde_obs" else "MlpPolicy"
+    )
     return SAC(
-        "MlpPolicy",
+        policy,
         spaces_env(observation_space, action_space),
         seed=seed,
         tensorboard_log=str(tensorboard_log) if tensorboard_log else None,
         device=device,
         verbose=0,
-        **params.sb3_kwargs(),
+        **params.sb3_kwargs(exploration),
     )
 
 

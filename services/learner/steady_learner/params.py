@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import torch.nn as nn
+from steady_shared.exploration import Exploration
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "nn.ReLU": nn.ReLU,
@@ -206,8 +207,6 @@ class SACParams:
         for key in ("use_sde", "use_sde_at_warmup"):
             if not isinstance(getattr(self, key), bool):
                 raise ParamsError(f"{key}: expected true or false, got {getattr(self, key)!r}")
-        if not self.use_sde:
-            raise ParamsError("use_sde: Steady's actors explore with gSDE; use_sde must be true")
         freq = _as_int("sde_sample_freq", self.sde_sample_freq, minimum=-1)
         if freq == 0:
             raise ParamsError("sde_sample_freq: must be -1 (once per episode) or >= 1, got 0")
@@ -236,8 +235,13 @@ class SACParams:
             kwargs["activation_fn"] = ACTIVATIONS[kwargs["activation_fn"]]
         return kwargs
 
-    def sb3_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments for `stable_baselines3.SAC` (everything but policy and env)."""
+    def sb3_kwargs(self, exploration: Exploration | None = None) -> dict[str, Any]:
+        """Keyword arguments for `stable_baselines3.SAC` (everything but policy and env).
+
+        The exploration strategy decides `use_sde` (gSDE and SDE strategies train an SDE policy, all
+        others SAC's unstructured one) and `sde_sample_freq`; without one, the hyperparameters do."""
+        use_sde = exploration.use_sde if exploration is not None else bool(self.use_sde)
+        freq = exploration.sample_freq if exploration is not None and use_sde else int(self.sde_sample_freq)
         lr: float | Callable[[float], float]
         if isinstance(self.learning_rate, str):
             lr = _linear_schedule(float(self.learning_rate[4:]))
@@ -256,9 +260,9 @@ class SACParams:
             "ent_coef": self.ent_coef,
             "target_update_interval": int(self.target_update_interval),
             "target_entropy": self.target_entropy,
-            "use_sde": True,
-            "sde_sample_freq": int(self.sde_sample_freq),
-            "use_sde_at_warmup": self.use_sde_at_warmup,
+            "use_sde": use_sde,
+            "sde_sample_freq": freq if use_sde else -1,
+            "use_sde_at_warmup": self.use_sde_at_warmup and use_sde,
             "policy_kwargs": self.sb3_policy_kwargs(),
         }
 

@@ -28,7 +28,8 @@ import torch
 import zenoh
 from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
-from steady_shared.codec import encode
+from steady_shared.codec import ProtocolError, decode, encode
+from steady_shared.exploration import Exploration
 from steady_shared.keys import Keys
 from steady_shared.messages import Command, EpisodeReport, HelloReply, LearnerStatus, TransitionBatch
 from steady_shared.session import open_session
@@ -39,6 +40,7 @@ from .ingest import Ingest
 from .model import build_sac, load_sac, model_spaces
 from .params import SACParams
 from .publish import WeightsPublisher
+from .records import EpisodeRecords
 from .schedule import UpdateSchedule
 from .settings import LearnerSettings
 
@@ -63,16 +65,28 @@ class LearnerSummary:
     actors: dict[str, dict[str, int]]
     metrics: dict[str, float]
     wall_s: float
+    exploration: dict[str, Any]
+    smoothness: dict[str, Any]
+    evaluations: list[dict[str, Any]]
 
 
 class Learner:
     """One run's learner. `run()` blocks until the budget is done or `stop()` is called."""
 
-    def __init__(self, settings: LearnerSettings, params: SACParams) -> None:
+    def __init__(self, settings: LearnerSettings, params: SACParams, exploration: Exploration) -> None:
         self.settings = settings
         self.params = params
+        self.exploration = exploration
         self.keys = Keys(settings.run_id)
-        self.ingest = Ingest(settings.run_id, max_message_bytes=settings.max_message_bytes)
+        self.ingest = Ingest(
+            settings.run_id, max_message_bytes=settings.max_message_bytes, exploration=exploration.name
+        )
+        self.records: EpisodeRecords | None = None
+        self._paused = False
+        self._stop_requested = ""
+        """Why a command asked the learner to finish early ("" while none did)."""
+        self._budget_done_at: float | None = None
+        self._final_published = False
         self.model: SAC | None = None
         self.state = checkpoint.LearnerState(hyperparams=params.to_dict())
         self.schedule = UpdateSchedule(
@@ -108,6 +122,7 @@ class Learner:
         if settings.torch_threads:
             torch.set_num_threads(settings.torch_threads)
         settings.run_dir.mkdir(parents=True, exist_ok=True)
+        self.records = EpisodeRecords(settings.run_dir, settings.eval_episodes)
         started = time.monotonic()
         if settings.resume and checkpoint.exists(settings.checkpoint_dir):
             self._restore()
@@ -138,12 +153,15 @@ class Learner:
         reports = session.declare_subscriber(
             keys.episodes_any(), zenoh.handlers.FifoChannel(CHANNEL_CAPACITY)
         )
+        commands = session.declare_subscriber(keys.commands(), zenoh.handlers.FifoChannel(64))
         hello = session.declare_queryable(keys.hello(), lambda q: self._queries.put(("hello", q)))
         latest = session.declare_queryable(keys.weights_latest(), lambda q: self._queries.put(("weights", q)))
         alive = session.liveliness().declare_subscriber(
             keys.actors_alive_any(), self._on_actor_liveliness, history=True
         )
-        inbox = threading.Thread(target=self._inbox, args=(transitions, reports), name="inbox", daemon=True)
+        inbox = threading.Thread(
+            target=self._inbox, args=(transitions, reports, commands), name="inbox", daemon=True
+        )
         inbox.start()
         if self.model is not None:
             self._publish()
@@ -155,7 +173,7 @@ class Learner:
             self._stop.set()
             inbox.join(timeout=5)
             token.undeclare()
-            for entity in (hello, latest, transitions, reports, alive):
+            for entity in (hello, latest, transitions, reports, commands, alive):
                 entity.undeclare()
             summary = self._finish(started)
         return summary
@@ -183,14 +201,19 @@ class Learner:
                 self._log_progress()
                 last_log = now
             if self._budget_done():
+                if self._budget_done_at is None:
+                    self._budget_done_at = now
+                evaluating = self._final_eval_pending(now)
                 if now - self._stop_sent_at >= 1.0:  # repeated for late joiners and lost commands
-                    stop = Command(
-                        run_id=self.settings.run_id, command="stop", reason="training budget reached"
-                    )
-                    self._commands.put(encode(stop))
+                    self._send_stops(evaluating)
                     self._stop_sent_at = now
-                if self.schedule.owed < 1 and self.settings.exit_when_done and self._actors_gone(now):
-                    log.info("budget of %d steps done", self.params.n_timesteps)
+                if (
+                    self.schedule.owed < 1
+                    and self.settings.exit_when_done
+                    and not evaluating
+                    and self._actors_gone(now)
+                ):
+                    log.info("done at %d steps: %s", self.state.num_timesteps, self._finish_reason())
                     break
 
     def _finish(self, started: float) -> LearnerSummary:
@@ -205,6 +228,7 @@ class Learner:
             self._send_status()
             path = self._checkpoint()
             self._log_progress()
+        records = self.records
         summary = LearnerSummary(
             run_id=self.settings.run_id,
             num_timesteps=self.state.num_timesteps,
@@ -216,6 +240,11 @@ class Learner:
             actors=self.ingest.sequence_state(),
             metrics=self._metrics(),
             wall_s=time.monotonic() - started,
+            exploration={"name": self.exploration.name, "params": self.exploration.params},
+            smoothness=records.smoothness() if records is not None else {},
+            evaluations=[records.completed[k] for k in sorted(records.completed)]
+            if records is not None
+            else [],
         )
         (self.settings.run_dir / "summary.json").write_text(json.dumps(asdict(summary), indent=2))
         return summary
@@ -225,6 +254,7 @@ class Learner:
         assert self.ingest.observation_space is not None and self.ingest.action_space is not None
         self.model = build_sac(
             self.params,
+            self.exploration,
             self.ingest.observation_space,
             self.ingest.action_space,
             seed=self.settings.seed,
@@ -272,7 +302,7 @@ class Learner:
         model.set_logger(configure(str(self.settings.run_dir / "logs"), ["csv", "tensorboard"]))
 
     # -- data ------------------------------------------------------------------------------------
-    def _inbox(self, transitions: Any, reports: Any) -> None:
+    def _inbox(self, transitions: Any, reports: Any, commands: Any) -> None:
         """Answer queries and validate payloads until stopped (runs on its own thread).
 
         It polls Zenoh's FIFO channels (sleeping 0.5 ms when all are empty) rather than taking a Python
@@ -304,6 +334,10 @@ class Learner:
                 report = self.ingest.accept_report(sample.payload.to_bytes(), self._key_actor(sample))
                 if report is not None:
                     self._reports.put(report)
+            sample = commands.try_recv()
+            if sample is not None:
+                busy = True
+                self._on_command(sample.payload.to_bytes())
             if not busy:
                 time.sleep(0.0005)
 
@@ -325,8 +359,12 @@ class Learner:
                     reason=reason,
                     weights_version=self.state.weights_version,
                     learning_starts=self.params.learning_starts,
-                    use_sde_at_warmup=self.params.use_sde_at_warmup,
-                    sde_sample_freq=self.params.sde_sample_freq,
+                    use_sde_at_warmup=self.params.use_sde_at_warmup and self.exploration.use_sde,
+                    sde_sample_freq=self.exploration.sample_freq,
+                    exploration=self.exploration.name,
+                    exploration_params=dict(self.exploration.params),
+                    eval_every_steps=self.settings.eval_every_steps,
+                    eval_episodes=self.settings.eval_episodes,
                 )
                 if not reason and hello is not None:
                     log.info("actor %s joined", hello.actor_id)
@@ -389,7 +427,17 @@ class Learner:
 
     def _record_report(self, report: EpisodeReport) -> None:
         model = self.model
-        assert model is not None
+        assert model is not None and self.records is not None
+        evaluation = self.records.add(report)
+        if evaluation is not None:
+            log.info(
+                "evaluation at %d steps: return %.2f +/- %.2f over %d episodes, continuity cost %.3f",
+                evaluation["num_timesteps"],
+                evaluation["mean_return"],
+                evaluation["std_return"],
+                evaluation["episodes"],
+                evaluation["mean_continuity_cost"],
+            )
         if report.deterministic:
             self._last_eval = report
             model.logger.record("eval/mean_reward", report.episode_return)
@@ -407,6 +455,8 @@ class Learner:
         assert model is not None
         if model.replay_buffer is None or model.replay_buffer.size() == 0:
             return False
+        if self._paused:
+            return False
         steps = self.schedule.take(self.settings.train_chunk)
         if steps == 0:
             return False
@@ -416,6 +466,13 @@ class Learner:
         return True
 
     def _maybe_publish(self, now: float) -> None:
+        if self._budget_done():
+            # after the budget, publish once, when every gradient step is done: the weights an
+            # evaluation actor scores at the final step are the final ones
+            if self.schedule.owed < 1 and not self._final_published and self._updates_since_publish > 0:
+                self._publish()
+                self._final_published = True
+            return
         episode_done = self._episode_pending_publish and self.schedule.owed < 1
         due = self._updates_since_publish >= self.settings.publish_every_updates or (
             self._updates_since_publish > 0 and now - self._last_publish >= self.settings.publish_every_s
@@ -473,7 +530,52 @@ class Learner:
         return now - self._actors_left_at >= DRAIN_GRACE_S
 
     def _budget_done(self) -> bool:
-        return self.state.num_timesteps >= self.params.n_timesteps
+        return self.state.num_timesteps >= self.params.n_timesteps or bool(self._stop_requested)
+
+    def _finish_reason(self) -> str:
+        return self._stop_requested or f"budget of {self.params.n_timesteps} steps reached"
+
+    def _final_eval_pending(self, now: float) -> bool:
+        """While an evaluation actor is still scoring the final weights (bounded by a timeout)."""
+        every = self.settings.eval_every_steps
+        if not every or self._stop_requested or self.records is None:
+            return False
+        final_point = (self.state.num_timesteps // every) * every
+        if final_point == 0 or final_point in self.records.completed:
+            return False
+        with self._alive_lock:
+            alive = set(self._alive_actors)
+        if not any(a in alive for a in self.ingest.actor_ids(role="eval")):
+            return False
+        assert self._budget_done_at is not None
+        return now - self._budget_done_at < self.settings.final_eval_timeout_s
+
+    def _send_stops(self, evaluating: bool) -> None:
+        """Stop every actor; while the final evaluation runs, only the training actors."""
+        reason = self._finish_reason()
+        targets = self.ingest.actor_ids(role="train") if evaluating else [""]
+        for actor_id in targets:
+            stop = Command(run_id=self.settings.run_id, command="stop", reason=reason, actor_id=actor_id)
+            self._commands.put(encode(stop))
+
+    def _on_command(self, payload: bytes) -> None:
+        """Lifecycle commands for the whole run (from the api): stop and estop finish the run the same
+        graceful way as the budget (actors stop, their data is drained, checkpoint); pause / resume
+        suspend and restart the gradient steps (ingest goes on)."""
+        try:
+            command = decode(payload, max_bytes=self.settings.max_message_bytes, expect=Command)
+        except ProtocolError as error:
+            self.ingest.counters[f"rejected/{error.kind}"] += 1
+            return
+        if command.run_id != self.settings.run_id or command.actor_id:
+            return
+        if command.command in ("stop", "estop") and not self._stop_requested:
+            if self.state.num_timesteps < self.params.n_timesteps:
+                self._stop_requested = f"{command.command}: {command.reason or 'requested'}"
+                log.info("finishing early: %s", self._stop_requested)
+        elif command.command in ("pause", "resume"):
+            self._paused = command.command == "pause"
+            log.info("training %s", "paused" if self._paused else "resumed")
 
     # -- reporting -------------------------------------------------------------------------------
     def _metrics(self) -> dict[str, float]:

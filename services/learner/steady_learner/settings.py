@@ -6,9 +6,11 @@ Network and process settings live here; the experiment's hyperparameters are `SA
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
+from steady_shared.exploration import STRATEGIES
 from steady_shared.session import ZenohSettings, add_zenoh_arguments, zenoh_settings_from_args
 
 TRAIN_MODES = ("ratio", "episodic")
@@ -48,6 +50,15 @@ class LearnerSettings:
     """Stop once the budget is collected and its gradient steps are done."""
     drain_timeout_s: float = 10.0
     """After the budget, wait this long at most for actors to stop and deliver what they sent."""
+    exploration: str | None = None
+    """The run's exploration strategy (steady_shared.exploration); None: gsde if the hyperparameters
+    say use_sde, else gaussian."""
+    exploration_params: dict[str, Any] = field(default_factory=dict)
+    eval_every_steps: int = 0
+    """Deterministic evaluation every this many run steps (0: none), told to actors at hello."""
+    eval_episodes: int = 5
+    final_eval_timeout_s: float = 600.0
+    """After the budget, wait this long at most for evaluation actors to evaluate the final weights."""
 
     def __post_init__(self) -> None:
         if self.train_mode not in TRAIN_MODES:
@@ -57,7 +68,12 @@ class LearnerSettings:
         for name in ("publish_every_updates", "train_chunk", "checkpoint_every_steps", "max_message_bytes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("publish_every_s", "log_every_s", "drain_timeout_s"):
+        if self.eval_every_steps < 0 or self.eval_episodes < 1:
+            raise ValueError(
+                f"eval_every_steps must be >= 0 and eval_episodes >= 1, got {self.eval_every_steps} "
+                f"and {self.eval_episodes}"
+            )
+        for name in ("publish_every_s", "log_every_s", "drain_timeout_s", "final_eval_timeout_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
@@ -98,8 +114,43 @@ def build_parser() -> argparse.ArgumentParser:
         default=10.0,
         help="After the budget, wait this long at most for actors to stop.",
     )
+    parser.add_argument(
+        "--exploration",
+        choices=sorted(STRATEGIES),
+        default=None,
+        help="Exploration strategy of the run (default: gsde, or gaussian when use_sde is false).",
+    )
+    parser.add_argument(
+        "-e",
+        "--exploration-param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="One parameter of the strategy, e.g. sample_freq=8 (gsde) or sigma=0.2 (ou).",
+    )
+    parser.add_argument(
+        "--eval-every-steps", type=int, default=0, help="Evaluate every N run steps (0: never)."
+    )
+    parser.add_argument("--eval-episodes", type=int, default=5, help="Episodes per evaluation.")
+    parser.add_argument("--final-eval-timeout-s", type=float, default=600.0)
     add_zenoh_arguments(parser)
     return parser
+
+
+def parse_key_values(texts: list[str], what: str) -> dict[str, Any]:
+    """`key=value` strings into a dict, each value read as YAML (so 8 is an int, 0.2 a float)."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for text in texts:
+        key, sep, value = text.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"{what} {text!r} must look like key=value")
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as error:
+            raise ValueError(f"{what} {text!r}: {error}") from None
+    return out
 
 
 def settings_from_args(args: argparse.Namespace) -> LearnerSettings:
@@ -121,4 +172,9 @@ def settings_from_args(args: argparse.Namespace) -> LearnerSettings:
         resume=not args.no_resume,
         exit_when_done=not args.keep_running,
         drain_timeout_s=args.drain_timeout_s,
+        exploration=args.exploration,
+        exploration_params=parse_key_values(args.exploration_param, "exploration parameter"),
+        eval_every_steps=args.eval_every_steps,
+        eval_episodes=args.eval_episodes,
+        final_eval_timeout_s=args.final_eval_timeout_s,
     )
