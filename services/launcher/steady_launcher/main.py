@@ -228,9 +228,13 @@ def print_summary(run_dir: Path, interrupted: bool) -> None:
         )
     for actor_file in sorted([*run_dir.glob("actor-*.json"), *run_dir.glob("eval-*.json")]):
         actor = json.loads(actor_file.read_text())
+        if actor.get("role") == "eval":
+            print(f"{actor_file.stem}: {actor['evaluations_run']} evaluations")
+            continue
         print(
             f"{actor_file.stem}: {actor['steps_total']} steps, {actor['episodes']} episodes, "
-            f"sent {actor['sent_transitions']}, dropped batches {actor['dropped_batches']}"
+            f"{actor.get('exploration', '?')} exploration, sent {actor['sent_transitions']}, "
+            f"dropped batches {actor['dropped_batches']}"
         )
     print(f"checkpoint: {learner['checkpoint']}")
 

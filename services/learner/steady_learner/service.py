@@ -590,8 +590,14 @@ class Learner:
             metrics["rollout/continuity_cost"] = float(np.mean([r.continuity_cost for r in reports]))
             metrics["actor/achieved_hz"] = float(np.mean([r.achieved_hz for r in reports]))
             metrics["actor/jitter_p99_ms"] = float(np.max([r.jitter_p99_ms for r in reports]))
+            metrics["rollout/mean_abs_action_diff"] = float(
+                np.mean([r.mean_abs_action_diff for r in reports])
+            )
+            metrics["rollout/reward_penalty"] = float(np.mean([r.reward_penalty for r in reports]))
         if self._last_eval is not None:
             metrics["eval/return"] = self._last_eval.episode_return
+            metrics["eval/continuity_cost"] = self._last_eval.continuity_cost
+            metrics["eval/mean_abs_action_diff"] = self._last_eval.mean_abs_action_diff
         return metrics
 
     def _send_status(self) -> None:
