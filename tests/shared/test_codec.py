@@ -1193,3 +1193,46 @@ def test_encode_refuses_what_exceeds_decode_limits(msg: Message, needle: str) ->
 def test_encode_output_within_limits_decodes() -> None:
     msg = make_command(reason="é" * (codec.MAX_STR_LEN // 2))
     assert decode(encode(msg)) == msg
+
+
+# ---------------------------------------------------------------------------- schema 2 additions
+
+
+def test_schema_2_fields_round_trip() -> None:
+    reply = make_reply(exploration="ou", exploration_params={"sigma": 0.2, "order": 2, "on": True, "s": "x"})
+    reply = dataclasses.replace(reply, eval_every_steps=1000, eval_episodes=3)
+    assert decode(encode(reply)) == reply
+    report = make_report(
+        mean_abs_action_diff=0.5,
+        reward_primary=-3.0,
+        reward_penalty=1.5,
+        noise_seed=7,
+        noise_resamples=12,
+        weights_timesteps=900,
+        eval_at_step=1000,
+    )
+    assert decode(encode(report)) == report
+    for command in ("stop", "pause", "resume", "estop"):
+        msg = make_command(command=command, actor_id="a-1")
+        assert decode(encode(msg)) == msg
+    reseed = make_command(command="reseed", seed=42)
+    assert decode(encode(reseed)) == reseed
+    assert decode(encode(make_hello(role="eval"))).role == "eval"
+
+
+@pytest.mark.parametrize(
+    ("msg", "needle"),
+    [
+        (make_command(command="reseed"), "reseed command needs a seed"),
+        (make_command(command="stop", seed=3), "every other one -1"),
+        (make_command(actor_id="bad id"), "command.actor_id"),
+        (make_hello(role="boss"), "unknown role"),
+        (make_reply(exploration_params={"sigma": [1]}), "expected str, int, float or bool"),
+        (make_reply(exploration="no such"), "hello_reply.exploration"),
+        (make_report(mean_abs_action_diff=-1.0), "mean_abs_action_diff"),
+        (make_report(reward_penalty=float("nan")), "reward_penalty"),
+    ],
+)
+def test_schema_2_fields_are_validated(msg: Message, needle: str) -> None:
+    with pytest.raises(ProtocolError, match=needle):
+        encode(msg)

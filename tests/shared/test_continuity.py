@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from steady_shared.continuity import ContinuityMeter, continuity_cost
+from steady_shared.continuity import ContinuityMeter, continuity_cost, mean_abs_action_diff
 
 LOW = np.array([-2.0, 0.0, -1.0], dtype=np.float32)
 HIGH = np.array([1.0, 3.0, 1.0], dtype=np.float32)
@@ -99,3 +99,18 @@ def test_rejects_bad_input() -> None:
         meter.update(np.zeros(2))
     with pytest.raises(ValueError, match="NaN or inf"):
         meter.update(np.array([0.0, np.inf, 0.0]))
+
+
+def test_mean_abs_action_diff_on_normalised_actions() -> None:
+    low, high = np.array([-1.0, 0.0]), np.array([1.0, 10.0])
+    constant = np.tile([0.3, 4.0], (6, 1))
+    assert mean_abs_action_diff(constant, low, high) == 0.0
+    bang = np.array([low, high] * 5)
+    assert mean_abs_action_diff(bang, low, high) == pytest.approx(2.0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(low, high, size=(50, 2))
+    meter = ContinuityMeter(low, high)
+    for a in actions:
+        meter.update(a)
+    assert meter.mean_abs_diff == pytest.approx(mean_abs_action_diff(actions, low, high), rel=1e-12)
+    assert mean_abs_action_diff(actions[:1], low, high) == 0.0
