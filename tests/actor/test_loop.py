@@ -2,6 +2,7 @@
 swap point, the exploration matrix changes exactly at the schedule's steps, evaluation is mu(s)."""
 
 import threading
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -13,7 +14,7 @@ from steady_actor.exploration import GSDEExplorer
 from steady_actor.link import ActorLink
 from steady_actor.loop import ControlLoop, LoopSettings
 from steady_shared.codec import encode
-from steady_shared.messages import ActorHello, BoxSpace, HelloReply, PolicyWeights
+from steady_shared.messages import ActorHello, BoxSpace, EpisodeReport, HelloReply, PolicyWeights
 from steady_shared.policy import PolicyConfig
 from steady_shared.session import ZenohSettings, open_session
 
@@ -75,7 +76,11 @@ def session() -> Iterator[zenoh.Session]:
 
 
 def _loop(
-    session: zenoh.Session, settings: LoopSettings, sde_sample_freq: int = 4, learning_starts: int = 0
+    session: zenoh.Session,
+    settings: LoopSettings,
+    sde_sample_freq: int = 4,
+    learning_starts: int = 0,
+    eval_every_steps: int = 0,
 ) -> tuple[ControlLoop, Recorder]:
     env = Recorder(gym.wrappers.TimeLimit(gym.make("Pendulum-v1").unwrapped, EPISODE))
     space = env.observation_space
@@ -107,6 +112,8 @@ def _loop(
         learning_starts=learning_starts,
         use_sde_at_warmup=False,
         sde_sample_freq=sde_sample_freq,
+        eval_every_steps=eval_every_steps,
+        eval_episodes=2,
     )
     link._store_weights(_weights(0))
     loop = ControlLoop(env, link, reply, settings, stop=threading.Event())
@@ -177,4 +184,60 @@ def test_warm_up_counts_its_own_steps_since_the_weights_like_sb3(session: zenoh.
     loop.run()
     assert all(theta is None for _, _, theta in env.steps[:5])
     assert all(theta is not None for _, _, theta in env.steps[5:])
+    loop.link.close(flush_timeout_s=0)
+
+
+def test_a_chosen_training_actor_evaluates_every_n_run_steps(session: zenoh.Session) -> None:
+    settings = LoopSettings(max_episodes=5, eval_between_episodes=True)
+    loop, env = _loop(session, settings, eval_every_steps=2 * EPISODE)
+    sent: list[Any] = []
+    loop.link.send = sent.append  # type: ignore[method-assign]
+    loop.run()
+    reports = [m for m in sent if isinstance(m, EpisodeReport)]
+    evals = [r for r in reports if r.deterministic]
+    # run steps 24 and 48 are passed after training episodes 2 and 4: two points of 2 episodes each
+    assert [r.eval_at_step for r in evals] == [24, 24, 48, 48]
+    assert loop.evaluations_run == 2 and loop.steps_total == 5 * EPISODE
+    assert all(r.eval_at_step == 0 and r.noise_resamples > 0 for r in reports if not r.deterministic)
+    assert len(env.actions) == 5 * EPISODE + 4 * EPISODE
+    loop.link.close(flush_timeout_s=0)
+
+
+def test_estop_holds_the_safe_action_and_stops_stepping(session: zenoh.Session) -> None:
+    loop, env = _loop(session, LoopSettings(max_episodes=3))
+    original_step = env.step
+
+    def step_then_estop(action: Any) -> Any:
+        if len(env.actions) == 7:
+            loop.link.estop_at = time.perf_counter()
+            loop.link.estop.set()
+            loop.link.stop_requested.set()
+        return original_step(action)
+
+    env.step = step_then_estop  # type: ignore[method-assign]
+    summary = loop.run()
+    assert len(env.actions) == 9  # 8 steps, then the safe action once, then nothing
+    np.testing.assert_array_equal(env.actions[-1], [0.0])
+    assert summary["estopped"] and summary["estop_reaction_ms"] is not None
+    assert summary["estop_reaction_ms"] < 100
+    loop.link.close(flush_timeout_s=0)
+
+
+def test_pause_holds_the_safe_action_and_waits_for_resume(session: zenoh.Session) -> None:
+    loop, env = _loop(session, LoopSettings(max_episodes=2))
+    original_step = env.step
+    resumed: list[int] = []
+
+    def step_then_pause(action: Any) -> Any:
+        if len(env.actions) == 3:
+            loop.link.paused.set()
+            threading.Timer(0.2, lambda: (resumed.append(len(env.actions)), loop.link.paused.clear())).start()
+        return original_step(action)
+
+    env.step = step_then_pause  # type: ignore[method-assign]
+    loop.run()
+    # 4 steps, the safe action, nothing while paused, then a full episode (the paused one counts)
+    assert resumed == [5]
+    np.testing.assert_array_equal(env.actions[4], [0.0])
+    assert len(env.actions) == 5 + EPISODE and loop.episodes == 2
     loop.link.close(flush_timeout_s=0)

@@ -293,12 +293,12 @@ class ControlLoop:
         episode_return, length = 0.0, 0
         done = False
         while not done:
-            lateness = self.rate.wait()
             if self.link.estop.is_set() or self.link.paused.is_set():
                 self._hold_safe_action()
                 if self.link.estop.is_set() and self.estop_reaction_ms is None and self.link.estop_at:
                     self.estop_reaction_ms = (time.perf_counter() - self.link.estop_at) * 1000.0
                 break
+            lateness = self.rate.wait()
             now = time.perf_counter()
             self.episode_ticks.add(now, lateness)
             self.run_ticks.add(now, lateness)
@@ -317,8 +317,8 @@ class ControlLoop:
                 if self.settings.max_steps and self.steps_total >= self.settings.max_steps:
                     done = True
             obs = next_obs
-            if self.stop.is_set() or self.link.stop_requested.is_set():
-                break
+            if (self.stop.is_set() or self.link.stop_requested.is_set()) and not self.link.estop.is_set():
+                break  # an estop goes round once more: the top of the loop holds the safe action
         if not deterministic:
             self.episodes += 1
             self._tick_intervals += max(self.episode_ticks.count - 1, 0)
