@@ -283,7 +283,7 @@ class LearnerStatus:
 
     ``seq`` counts the learner's status messages from 0. ``num_timesteps`` of ``total_timesteps``
     environment steps have been received; ``n_updates`` gradient steps done; ``weights_version`` is the
-    newest published ``PolicyWeights.version`` (-1: none yet); ``episodes`` the number of episode
+    newest published ``PolicyWeights.version`` (-1: none yet); ``episodes`` the number of training episode
     reports received. ``counters`` maps names (e.g. ``"transport/lost"``) to int64 counts and
     ``metrics`` maps names (e.g. ``"rollout/ep_rew_mean"``) to floats; a metric may be NaN or
     infinite (a diverging loss is worth reporting), unlike every other float of the protocol.
