@@ -75,3 +75,36 @@ def test_strategy_trains_and_reports_smoothness(processes: Processes, tmp_path: 
     if strategy != "none":
         assert actor["noise_resamples"] > 0
     assert read_json(tmp_path / "e0.json")["evaluations_run"] == 1
+
+
+def test_a_budget_that_cuts_an_episode_still_trains_it_and_scores_the_final_weights(
+    processes: Processes, tmp_path: Path
+) -> None:
+    run_dir = tmp_path / "run"
+    budget = 230  # the fifth 50-step episode is cut after 30 steps
+    learner = processes.learner(
+        run_dir,
+        "-p",
+        f"n_timesteps={budget}",
+        "-p",
+        "learning_starts=0",
+        "--eval-every-steps",
+        str(budget),
+        "--eval-episodes",
+        "1",
+        "--final-eval-timeout-s",
+        "600",
+        "--train-mode",
+        "episodic",
+        "-p",
+        "train_freq=[1, episode]",
+        "-p",
+        "gradient_steps=-1",
+    )
+    trainer = processes.actor("a0", *SHORT_EPISODES, "--sync-at-reset")
+    evaluator = processes.actor("e0", *SHORT_EPISODES, "--role", "eval")
+    for child in (learner, trainer, evaluator):
+        assert wait_exit(child, 120) == 0, child.name  # no wait for the final-evaluation timeout
+    summary = read_json(run_dir / "summary.json")
+    assert summary["num_timesteps"] == budget and summary["n_updates"] == budget
+    assert [e["num_timesteps"] for e in summary["evaluations"]] == [budget]

@@ -54,6 +54,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--sync-at-reset", action="store_true", help="Actors wait for fresh weights at reset."
     )
+    parser.add_argument(
+        "--sync-timeout-s",
+        type=float,
+        default=600.0,
+        help="With --sync-at-reset, the longest an actor waits at reset before going on with older weights.",
+    )
     parser.add_argument("--eval-every-episodes", type=int, default=0)
     parser.add_argument(
         "--exploration",
@@ -137,7 +143,9 @@ def actor_command(
     )
     for wrapper in args.wrapper:
         command += ["--wrapper", wrapper]
-    return [*command, "--sync-at-reset"] if args.sync_at_reset and role == "train" else command
+    if args.sync_at_reset and role == "train":
+        command += ["--sync-at-reset", "--sync-timeout-s", str(args.sync_timeout_s)]
+    return command
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -86,6 +86,9 @@ class Learner:
         self._stop_requested = ""
         """Why a command asked the learner to finish early ("" while none did)."""
         self._budget_done_at: float | None = None
+        self._open_steps = 0
+        """Steps received since the last episode end (all actors): owed in episodic mode if the budget
+        cuts the episodes short."""
         self._final_published = False
         self.model: SAC | None = None
         self.state = checkpoint.LearnerState(hyperparams=params.to_dict())
@@ -413,8 +416,16 @@ class Learner:
             self.state.num_timesteps += take
             model.num_timesteps = self.state.num_timesteps
             self.schedule.on_steps(before, self.state.num_timesteps)
-            for length in episode_lengths if take == batch.size else []:
+            ended = episode_lengths[: int((batch.terminated[:take] | batch.truncated[:take]).sum())]
+            for length in ended:
                 self.schedule.on_episode(length, self.state.num_timesteps)
+                self._episode_pending_publish = True
+            self._open_steps = max(0, self._open_steps + take - sum(ended))
+            if self.state.num_timesteps >= self.params.n_timesteps and self._open_steps:
+                # the budget cut episodes short: train on their steps as if they had ended, so the
+                # final weights (which the final evaluation scores) have every gradient step
+                self.schedule.on_episode(self._open_steps, self.state.num_timesteps)
+                self._open_steps = 0
                 self._episode_pending_publish = True
             added += take
         while True:
@@ -469,7 +480,7 @@ class Learner:
         if self._budget_done():
             # after the budget, publish once, when every gradient step is done: the weights an
             # evaluation actor scores at the final step are the final ones
-            if self.schedule.owed < 1 and not self._final_published and self._updates_since_publish > 0:
+            if self.schedule.owed < 1 and not self._final_published:
                 self._publish()
                 self._final_published = True
             return
