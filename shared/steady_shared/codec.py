@@ -206,20 +206,7 @@ def _role(value: Any, path: str) -> str:
 
 
 def _params(value: Any, path: str) -> dict[str, Any]:
-    _map(value, path)
-    out: dict[str, Any] = {}
-    for key, item in value.items():
-        _name(key, path)
-        where = f"{path}[{key!r}]"
-        kind = type(item)
-        if kind is int:
-            _int(INT64_MIN)(item, where)
-        elif kind is float:
-            _float()(item, where)
-        elif kind not in (str, bool):
-            raise ProtocolError("field", f"{where}: expected str, int, float or bool, got {_type_name(item)}")
-        out[key] = item
-    return out
+    return _config(value, path, lists=False)
 
 
 def _id(value: Any, path: str) -> str:
@@ -346,7 +333,7 @@ def _weight_arrays(value: Any, path: str) -> dict[str, np.ndarray]:
     return {_name(k, path): read(v, f"{path}[{k!r}]") for k, v in value.items()}
 
 
-def _config(value: Any, path: str) -> dict[str, Any]:
+def _config(value: Any, path: str, *, lists: bool = True) -> dict[str, Any]:
     _map(value, path)
     out: dict[str, Any] = {}
     for key, item in value.items():
@@ -355,7 +342,7 @@ def _config(value: Any, path: str) -> dict[str, Any]:
         kind = type(item)
         if kind is int:
             _int(INT64_MIN)(item, where)
-        elif kind is list:
+        elif kind is list and lists:
             if len(item) > MAX_CONTAINER_LEN:
                 raise ProtocolError("field", f"{where}: more than {MAX_CONTAINER_LEN} elements")
             for element in item:
@@ -367,9 +354,8 @@ def _config(value: Any, path: str) -> dict[str, Any]:
         elif kind is float:
             _float()(item, where)
         elif kind not in (str, bool):
-            raise ProtocolError(
-                "field", f"{where}: expected str, int, float, bool or list of int, got {_type_name(item)}"
-            )
+            allowed = "str, int, float, bool or list of int" if lists else "str, int, float or bool"
+            raise ProtocolError("field", f"{where}: expected {allowed}, got {_type_name(item)}")
         out[key] = item
     return out
 

@@ -34,6 +34,20 @@ def _bounds(low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def _normalised_steps(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """``(a[t+1] - a[t]) / (high - low)`` for an episode's actions ``[T, action_dim]`` (empty if T < 2)."""
+    lo, hi = _bounds(low, high)
+    arr = np.asarray(actions, dtype=np.float64)
+    if arr.size == 0:
+        return np.empty((0, lo.shape[0]))
+    if arr.ndim != 2 or arr.shape[1] != lo.shape[0]:
+        raise ValueError(f"actions must have shape [T, {lo.shape[0]}], got {arr.shape}.")
+    if not np.isfinite(arr).all():
+        raise ValueError("actions contain NaN or inf.")
+    steps: np.ndarray = np.diff(arr, axis=0) / (hi - lo)
+    return steps
+
+
 def continuity_cost(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> float:
     """Continuity cost of one episode's actions ``[T, action_dim]`` in env units.
 
@@ -41,18 +55,8 @@ def continuity_cost(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> f
     Episodes with fewer than two actions have no transition and cost 0.0.  Computed in float64.
     Raises ValueError for a shape that does not match the bounds or for non-finite actions/bounds.
     """
-    lo, hi = _bounds(low, high)
-    arr = np.asarray(actions, dtype=np.float64)
-    if arr.size == 0:
-        return 0.0
-    if arr.ndim != 2 or arr.shape[1] != lo.shape[0]:
-        raise ValueError(f"actions must have shape [T, {lo.shape[0]}], got {arr.shape}.")
-    if not np.isfinite(arr).all():
-        raise ValueError("actions contain NaN or inf.")
-    if arr.shape[0] < 2:
-        return 0.0
-    steps = np.diff(arr, axis=0) / (hi - lo)
-    return float(100.0 * np.mean(np.square(steps)))
+    steps = _normalised_steps(actions, low, high)
+    return float(100.0 * np.mean(np.square(steps))) if steps.size else 0.0
 
 
 def mean_abs_action_diff(actions: np.ndarray, low: np.ndarray, high: np.ndarray) -> float:
@@ -60,17 +64,8 @@ def mean_abs_action_diff(actions: np.ndarray, low: np.ndarray, high: np.ndarray)
 
     0.0 for fewer than two actions; the same checks as :func:`continuity_cost`.
     """
-    lo, hi = _bounds(low, high)
-    arr = np.asarray(actions, dtype=np.float64)
-    if arr.size == 0:
-        return 0.0
-    if arr.ndim != 2 or arr.shape[1] != lo.shape[0]:
-        raise ValueError(f"actions must have shape [T, {lo.shape[0]}], got {arr.shape}.")
-    if not np.isfinite(arr).all():
-        raise ValueError("actions contain NaN or inf.")
-    if arr.shape[0] < 2:
-        return 0.0
-    return float(np.mean(np.abs(np.diff(arr, axis=0)) * (2.0 / (hi - lo))))
+    steps = _normalised_steps(actions, low, high)
+    return float(2.0 * np.mean(np.abs(steps))) if steps.size else 0.0
 
 
 class ContinuityMeter:
