@@ -2,12 +2,13 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-PACKAGES := -e shared -e services/actor[bullet] -e services/learner -e services/api -e services/launcher
+PACKAGES := -e shared -e services/actor[bullet] -e services/learner -e services/api -e services/launcher -e services/cli
 STAMP := $(VENV)/.steady-installed
 SOURCES := shared/pyproject.toml services/actor/pyproject.toml services/learner/pyproject.toml \
-           services/api/pyproject.toml services/launcher/pyproject.toml requirements-dev.txt
+           services/api/pyproject.toml services/launcher/pyproject.toml services/cli/pyproject.toml \
+           requirements-dev.txt
 
-.PHONY: setup demo test lint bench
+.PHONY: setup demo test lint bench browser
 
 setup: $(STAMP)
 
@@ -30,5 +31,11 @@ lint: setup
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 
-test: lint
+# The dashboard test drives Debian's chromium headless through Debian's chromedriver (never a download).
+browser:
+	@command -v chromium >/dev/null && command -v chromedriver >/dev/null || \
+		{ apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+			chromium chromium-driver; }
+
+test: lint browser
 	$(BIN)/pytest

@@ -11,12 +11,20 @@ ROBOT_MODULES = [
     "steady_actor.envs",
     "steady_actor.timing",
     "steady_actor.batching",
+    "steady_actor.exploration",
+    "steady_actor.wrappers",
+    "steady_actor.register",
+    "steady_actor.realtime",
     "steady_shared.codec",
     "steady_shared.messages",
     "steady_shared.keys",
     "steady_shared.policy",
     "steady_shared.gsde",
     "steady_shared.continuity",
+    "steady_shared.exploration",
+    "steady_shared.ou",
+    "steady_shared.lowpass",
+    "steady_shared.param_noise",
     "steady_shared.session",
 ]
 
@@ -25,7 +33,7 @@ def test_importing_the_actor_loads_no_training_stack() -> None:
     code = (
         f"import importlib, sys\nfor m in {ROBOT_MODULES!r}: importlib.import_module(m)\n"
         "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-        "{'torch', 'stable_baselines3', 'fastapi', 'sqlalchemy', 'steady_learner'}))"
+        "{'torch', 'stable_baselines3', 'fastapi', 'sqlalchemy', 'steady_learner', 'scipy', 'httpx'}))"
     )
     result = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True

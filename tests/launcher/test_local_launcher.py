@@ -1,5 +1,6 @@
 """`steady-local` starts a learner and actors, shows progress, and stops cleanly on Ctrl-C."""
 
+import json
 import os
 import signal
 import subprocess
@@ -88,3 +89,28 @@ def test_ctrl_c_stops_everything_and_leaves_a_checkpoint(tmp_path: Path) -> None
     assert _processes_mentioning("interrupted") == []
     assert (tmp_path / "interrupted" / "checkpoint" / "model.zip").is_file()
     assert state.is_file()  # actors wrote their summaries on the way out
+
+
+def test_api_mode_runs_everything_through_the_control_plane(tmp_path: Path) -> None:
+    launcher = _launch(
+        tmp_path,
+        "via-api",
+        "--api",
+        "--actors",
+        "2",
+        "--total-timesteps",
+        "400",
+        "--control-hz",
+        "200",
+        "--quiet",
+    )
+    output, _ = launcher.communicate(timeout=240)
+    assert launcher.returncode == 0, output
+    assert "training budget done" in output and "/dashboard" in output
+    summary = json.loads((tmp_path / "via-api" / "summary.json").read_text())
+    assert summary["num_timesteps"] == 400 and summary["counters"].get("transport/lost", 0) == 0
+    for index in range(2):  # actors started with only the api URL, a robot token and the run id
+        actor = json.loads((tmp_path / "via-api" / f"actor-{index}.json").read_text())
+        assert actor["steps_total"] > 0 and actor["heavy_modules_loaded"] == []
+    assert (tmp_path / "steady-api.db").is_file()
+    assert not _processes_mentioning(str(tmp_path))

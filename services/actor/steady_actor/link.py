@@ -108,6 +108,8 @@ class ActorLink:
         """Set while the run is paused (pause ... resume)."""
         self.estop_at = 0.0
         """perf_counter time the estop command arrived (0: none)."""
+        self.estop_unix: float | None = None
+        """Wall-clock time the estop command arrived (for measuring api-to-actor latency)."""
         self.reseed_to: int | None = None
         """A noise seed from a reseed command, taken by the loop at its next episode start."""
         self.sent_batches = 0
@@ -240,6 +242,7 @@ class ActorLink:
         log.info("command %s: %s", command.command, command.reason)
         if command.command == "estop":
             self.estop_at = time.perf_counter()
+            self.estop_unix = time.time()
             self.estop.set()
             self.stop_requested.set()
         elif command.command == "stop":

@@ -213,7 +213,14 @@ class ControlLoop:
         self._swap()
         if settings.role == "eval":
             self._evaluation_loop()
-            return self.summary()
+        else:
+            self._training_loop()
+        if self.link.estop.is_set():
+            self._emergency_stop()
+        return self.summary()
+
+    def _training_loop(self) -> None:
+        settings = self.settings
         while not self._should_stop():
             self._wait_while_paused()
             if self._should_stop():
@@ -230,7 +237,6 @@ class ControlLoop:
                 and self.run_steps >= self._next_eval_point
             ):
                 self._evaluate_point(self.run_steps)
-        return self.summary()
 
     def _evaluation_loop(self) -> None:
         """Role eval: evaluate the newest weights each time they pass the next evaluation point."""
@@ -264,6 +270,18 @@ class ControlLoop:
         """Send the safe action once (a robot env holds its last command) and stop stepping."""
         self.env.step(self.safe_action)
 
+    def _emergency_stop(self) -> None:
+        """Hold the safe action once, wherever the loop was when the estop arrived (mid-episode, at
+        a reset, paused), and note how long that took."""
+        if self.estop_reaction_ms is not None:
+            return
+        try:
+            self._hold_safe_action()
+        except Exception:  # an env that cannot step now (e.g. just terminated) must not hide the stop
+            log.exception("could not send the safe action on emergency stop")
+        arrived = self.link.estop_at
+        self.estop_reaction_ms = (time.perf_counter() - arrived) * 1000.0 if arrived else 0.0
+
     def _should_stop(self, *, ignore_limits: bool = False) -> bool:
         if self.stop.is_set() or self.link.stop_requested.is_set():
             return True
@@ -293,10 +311,11 @@ class ControlLoop:
         episode_return, length = 0.0, 0
         done = False
         while not done:
-            if self.link.estop.is_set() or self.link.paused.is_set():
+            if self.link.estop.is_set():
+                self._emergency_stop()
+                break
+            if self.link.paused.is_set():
                 self._hold_safe_action()
-                if self.link.estop.is_set() and self.estop_reaction_ms is None and self.link.estop_at:
-                    self.estop_reaction_ms = (time.perf_counter() - self.link.estop_at) * 1000.0
                 break
             lateness = self.rate.wait()
             now = time.perf_counter()
@@ -431,6 +450,7 @@ class ControlLoop:
             "evaluations_run": self.evaluations_run,
             "estopped": self.link.estop.is_set(),
             "estop_reaction_ms": self.estop_reaction_ms,
+            "estop_received_unix": self.link.estop_unix,
             "sync_timeouts": self.sync_timeouts,
             "rate_overruns": self.rate.overruns,
             "rt_priority": self.settings.realtime.priority,

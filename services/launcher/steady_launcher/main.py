@@ -93,6 +93,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--port", type=int, default=0, help="Loopback port for the learner (0: pick one).")
     parser.add_argument("--torch-threads", type=int, default=1)
     parser.add_argument("--quiet", action="store_true", help="No live progress lines.")
+    parser.add_argument(
+        "--api",
+        action="store_true",
+        help="Run through the control plane: start steady-api, create and start the run over REST, "
+        "and start each actor with only the api URL, a robot token and the run id.",
+    )
+    parser.add_argument("--api-port", type=int, default=0, help="The api's loopback port (0: pick one).")
+    parser.add_argument(
+        "--keep-api",
+        action="store_true",
+        help="With --api, keep the api (and its dashboard) up after the run.",
+    )
     return parser
 
 
@@ -158,6 +170,13 @@ def main(argv: list[str] | None = None) -> int:
     run_dir = args.runs_dir / run_id
     endpoint = f"tcp/127.0.0.1:{args.port or free_port()}"
     interrupt = stop_event()  # before any child starts: none may be orphaned
+    if args.api:
+        from .with_api import run_with_api
+
+        code, api_run_dir = run_with_api(args, run_id, interrupt, free_port)
+        if code in (0, 130):
+            print_summary(api_run_dir, code == 130)
+        return code
     print(f"run {run_id}: learner + {args.actors} actor(s) on {args.env}, outputs in {run_dir}", flush=True)
     logs = run_dir / "processes"
     learner = start("learner", "steady_learner.main", learner_command(args, run_id, run_dir, endpoint), logs)

@@ -44,12 +44,14 @@ class Child:
             self._log_file = None
 
 
-def start(name: str, module: str, args: list[str], log_dir: Path) -> Child:
+def start(
+    name: str, module: str, args: list[str], log_dir: Path, extra_env: dict[str, str] | None = None
+) -> Child:
     """Run `python -m module args...` with output to log_dir/name.log."""
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"{name}.log"
     log_file = open(log_path, "wb")  # noqa: SIM115 - closed by Child.close_log
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", **(extra_env or {})}
     process = subprocess.Popen(
         [sys.executable, "-m", module, *args],
         stdout=log_file,

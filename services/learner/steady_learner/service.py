@@ -87,6 +87,8 @@ class Learner:
         """Why a command asked the learner to finish early ("" while none did)."""
         self._budget_done_at: float | None = None
         self._open_steps = 0
+        self._train_metrics: dict[str, float] = {}
+        """The latest train/* values SB3 logged (actor_loss, critic_loss, ent_coef, std, ...)."""
         """Steps received since the last episode end (all actors): owed in episodic mode if the budget
         cuts the episodes short."""
         self._final_published = False
@@ -473,6 +475,11 @@ class Learner:
             return False
         model._update_current_progress_remaining(self.state.num_timesteps, self.params.n_timesteps)
         model.train(gradient_steps=steps, batch_size=self.params.batch_size)
+        # SB3's train() logs its losses, entropy coefficient and std into the logger, which the next
+        # dump clears: keep the latest values for the status messages
+        for name, value in model.logger.name_to_value.items():
+            if name.startswith("train/") and isinstance(value, int | float) and not isinstance(value, bool):
+                self._train_metrics[name] = float(value)
         self._updates_since_publish += steps
         return True
 
@@ -591,7 +598,7 @@ class Learner:
     # -- reporting -------------------------------------------------------------------------------
     def _metrics(self) -> dict[str, float]:
         reports = list(self._recent_reports)
-        metrics: dict[str, float] = {"learner/owed_updates": float(self.schedule.owed)}
+        metrics: dict[str, float] = {"learner/owed_updates": float(self.schedule.owed), **self._train_metrics}
         if reports:
             metrics["rollout/ep_rew_mean"] = float(np.mean([r.episode_return for r in reports]))
             metrics["rollout/ep_rew_last10"] = float(np.mean([r.episode_return for r in reports[-10:]]))

@@ -1,0 +1,112 @@
+"""Joining a run through the api: an actor started with only the api URL, a token and a run id.
+
+`assignment_args(api_url, token, run_id)` POSTs `/api/v1/runs/{run_id}/workers/register` and returns
+the steady-actor arguments of the Assignment (slot, noise seed, env, control rate, Zenoh endpoints).
+Standard library only (urllib): the robot side stays free of torch, httpx and the api's stack.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import urllib.error
+import urllib.parse
+import urllib.request
+from typing import Any
+
+REGISTER_PATH = "/api/v1/runs/{run_id}/workers/register"
+ID_RE = re.compile(r"[A-Za-z0-9_.-]{1,64}")
+REQUIRED_FLAGS = ("--run-id", "--actor-id", "--env")
+MAX_RESPONSE_BYTES = 1024 * 1024
+
+
+class RegistrationError(ValueError):
+    """The api refused the registration, could not be reached, or answered something unusable; the
+    message says why. A ValueError, like every other bad-configuration error of the actor's CLI."""
+
+    def __init__(self, message: str, status: int | None = None) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+def _flag_values(argv: list[str], flag: str) -> list[str]:
+    return [argv[i + 1] for i, part in enumerate(argv[:-1]) if part == flag]
+
+
+def validate_argv(argv: Any, run_id: str, actor_id: str | None = None) -> list[str]:
+    """Check an Assignment's argv: a list of strings naming this run (and actor, if asked for),
+    with the flags steady-actor requires. Returns it as a new list; RegistrationError otherwise."""
+    if not isinstance(argv, list) or not all(isinstance(part, str) for part in argv):
+        raise RegistrationError("the assignment's argv is not a list of strings")
+    for flag in REQUIRED_FLAGS:
+        if len(_flag_values(argv, flag)) != 1:
+            raise RegistrationError(f"the assignment's argv must carry {flag} exactly once")
+    if _flag_values(argv, "--run-id") != [run_id]:
+        raise RegistrationError(
+            f"the assignment is for run {_flag_values(argv, '--run-id')[0]!r}, not {run_id!r}"
+        )
+    assigned = _flag_values(argv, "--actor-id")[0]
+    if not ID_RE.fullmatch(assigned):
+        raise RegistrationError(f"the assigned actor id {assigned!r} is not a valid id")
+    if actor_id is not None and assigned != actor_id:
+        raise RegistrationError(f"asked for actor id {actor_id!r}, the api assigned {assigned!r}")
+    return list(argv)
+
+
+def register(
+    api_url: str, token: str, run_id: str, actor_id: str | None = None, *, timeout_s: float = 30.0
+) -> dict[str, Any]:
+    """POST the register route and return the Assignment (a dict); RegistrationError on any failure."""
+    if not ID_RE.fullmatch(run_id):
+        raise RegistrationError(f"invalid run id {run_id!r}")
+    if actor_id is not None and not ID_RE.fullmatch(actor_id):
+        raise RegistrationError(f"invalid actor id {actor_id!r}")
+    parsed = urllib.parse.urlsplit(api_url)
+    if parsed.scheme not in ("http", "https") or not parsed.netloc:
+        raise RegistrationError(f"the api URL must be http(s)://host[:port], got {api_url!r}")
+    url = api_url.rstrip("/") + REGISTER_PATH.format(run_id=run_id)
+    body = json.dumps({"actor_id": actor_id} if actor_id is not None else {}).encode()
+    request = urllib.request.Request(
+        url,
+        data=body,
+        method="POST",
+        headers={
+            "Authorization": f"Bearer {token}",
+            "Content-Type": "application/json",
+            "Accept": "application/json",
+        },
+    )
+    try:
+        with urllib.request.urlopen(request, timeout=timeout_s) as response:
+            raw = response.read(MAX_RESPONSE_BYTES + 1)
+    except urllib.error.HTTPError as error:
+        raise RegistrationError(
+            f"the api refused the registration ({error.code}): {_detail(error)}", status=error.code
+        ) from None
+    except (urllib.error.URLError, OSError) as error:
+        reason = getattr(error, "reason", error)
+        raise RegistrationError(f"cannot reach the api at {api_url}: {reason}") from None
+    if len(raw) > MAX_RESPONSE_BYTES:
+        raise RegistrationError("the api's answer is too large")
+    try:
+        assignment = json.loads(raw)
+    except ValueError:
+        raise RegistrationError("the api's answer is not JSON") from None
+    if not isinstance(assignment, dict):
+        raise RegistrationError("the api's answer is not a JSON object")
+    return assignment
+
+
+def _detail(error: urllib.error.HTTPError) -> str:
+    try:
+        body = json.loads(error.read(65536) or b"{}")
+    except (ValueError, OSError):
+        return str(error.reason)
+    detail = body.get("detail") if isinstance(body, dict) else None
+    return str(detail) if detail else str(error.reason)
+
+
+def assignment_args(api_url: str, token: str, run_id: str, actor_id: str | None = None) -> list[str]:
+    """Register with the api and return the steady-actor arguments of the Assignment (validated)."""
+    assignment = register(api_url, token, run_id, actor_id)
+    return validate_argv(assignment.get("argv"), run_id, actor_id)

@@ -1,0 +1,7 @@
+"""`python -m steady_api` is `steady-api`."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

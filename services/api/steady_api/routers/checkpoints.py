@@ -1,0 +1,76 @@
+"""A run's checkpoints: the SB3 model zips its learner wrote under run_dir/checkpoint."""
+
+from __future__ import annotations
+
+import json
+import re
+from datetime import UTC, datetime
+from pathlib import Path
+
+from fastapi import APIRouter, HTTPException
+from fastapi.responses import FileResponse
+
+from ..deps import DbDep, StaffDep, readable_run
+from ..schemas import CheckpointOut, responses
+
+router = APIRouter(prefix="/api/v1/runs/{run_id}/checkpoints", tags=["checkpoints"])
+
+ERRORS = responses(401, 403, 404)
+NAME = re.compile(r"^[A-Za-z0-9_.-]{1,200}\.zip$")
+
+
+def _checkpoints(run_dir: Path) -> dict[str, Path]:
+    directory = run_dir / "checkpoint"
+    if not directory.is_dir():
+        return {}
+    return {
+        p.name: p
+        for p in sorted(directory.glob("*.zip"))
+        if p.is_file() and not p.name.startswith(".") and NAME.match(p.name)
+    }
+
+
+def _timesteps(path: Path) -> int | None:
+    """The step count a model zip belongs to: state.json for the latest (model.zip), else the
+    number in the name (model_<steps>.zip)."""
+    if path.name == "model.zip":
+        try:
+            return int(json.loads((path.parent / "state.json").read_text())["num_timesteps"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+    match = re.search(r"(\d+)", path.stem)
+    return int(match.group(1)) if match else None
+
+
+@router.get("", response_model=list[CheckpointOut], responses=ERRORS)
+def list_checkpoints(run_id: str, db: DbDep, principal: StaffDep) -> list[CheckpointOut]:
+    run = readable_run(principal, db, run_id, robot_allowed=False)
+    out = []
+    for name, path in _checkpoints(Path(run.run_dir)).items():
+        try:
+            stat = path.stat()
+        except OSError:
+            continue
+        out.append(
+            CheckpointOut(
+                name=name,
+                size=stat.st_size,
+                num_timesteps=_timesteps(path),
+                created_at=datetime.fromtimestamp(stat.st_mtime, UTC),
+            )
+        )
+    return out
+
+
+@router.get(
+    "/{name}",
+    response_class=FileResponse,
+    responses={**ERRORS, 200: {"content": {"application/zip": {}}, "description": "The SB3 model zip."}},
+)
+def download_checkpoint(run_id: str, name: str, db: DbDep, principal: StaffDep) -> FileResponse:
+    """The SB3 zip (`SAC.load` opens it). Only names listed by the checkpoint list are served."""
+    run = readable_run(principal, db, run_id, robot_allowed=False)
+    path = _checkpoints(Path(run.run_dir)).get(name)
+    if path is None:
+        raise HTTPException(404, detail=f"run {run_id} has no checkpoint {name!r}")
+    return FileResponse(path, media_type="application/zip", filename=f"{run_id}-{name}")

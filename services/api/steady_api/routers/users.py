@@ -1,0 +1,68 @@
+"""Users and their tokens (admin only), and `GET /api/v1/me` for any token."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Path, Response
+from fastapi.exceptions import RequestValidationError
+from sqlalchemy import select
+
+from .. import models
+from ..deps import AdminDep, DbDep, PrincipalDep
+from ..schemas import Me, UserCreate, UserCreated, UserOut, responses
+from ..security import hash_token, new_token
+
+router = APIRouter(prefix="/api/v1", tags=["users"])
+
+ERRORS = responses(401, 403)
+
+
+@router.post("/users", status_code=201, response_model=UserCreated, responses=ERRORS)
+def create_user(body: UserCreate, db: DbDep, _: AdminDep) -> UserCreated:
+    """Create a user and its token. The token is in this response only; the database keeps its hash."""
+    if body.run_id is not None and db.get(models.Run, body.run_id) is None:
+        raise RequestValidationError(
+            [
+                {
+                    "type": "value_error",
+                    "loc": ("body", "run_id"),
+                    "msg": f"no run {body.run_id!r}",
+                    "input": body.run_id,
+                }
+            ]
+        )
+    token = new_token()
+    user = models.User(name=body.name, role=body.role, run_id=body.run_id, token_hash=hash_token(token))
+    db.add(user)
+    db.commit()
+    return UserCreated(
+        id=user.id,
+        name=user.name,
+        role=user.role,
+        run_id=user.run_id,
+        created_at=user.created_at,
+        token=token,
+    )
+
+
+@router.get("/users", response_model=list[UserOut], responses=ERRORS)
+def list_users(db: DbDep, _: AdminDep) -> list[UserOut]:
+    return [UserOut.model_validate(u) for u in db.scalars(select(models.User).order_by(models.User.id))]
+
+
+@router.delete("/users/{user_id}", status_code=204, responses={**ERRORS, **responses(404)})
+def delete_user(user_id: Annotated[int, Path(ge=1, le=2**63 - 1)], db: DbDep, _: AdminDep) -> Response:
+    """Delete a user; its token stops working at once."""
+    user = db.get(models.User, user_id)
+    if user is None:
+        raise HTTPException(404, detail=f"no user {user_id}")
+    db.delete(user)
+    db.commit()
+    return Response(status_code=204)
+
+
+@router.get("/me", response_model=Me, responses=responses(401))
+def me(principal: PrincipalDep) -> Me:
+    """Who this token belongs to."""
+    return Me(name=principal.name, role=principal.role, run_id=principal.run_id, user_id=principal.user_id)

@@ -1,0 +1,264 @@
+"""Workers: registration (slot, noise seed, spec, Zenoh endpoints, actor argv), list, reseed, noise."""
+
+from __future__ import annotations
+
+import json
+import secrets
+from typing import Annotated
+
+import numpy as np
+from fastapi import APIRouter, Body, HTTPException, Path
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+from steady_shared.codec import ProtocolError, decode
+from steady_shared.messages import PolicyWeights
+
+from .. import lifecycle, models
+from ..deps import DbDep, PrincipalDep, Services, ServicesDep, readable_run
+from ..noise import NoiseReplay, NoiseUnavailable, noise_shape
+from ..schemas import (
+    Assignment,
+    NoiseOut,
+    RegisterRequest,
+    ReseedRequest,
+    WorkerOut,
+    ZenohEndpoints,
+    responses,
+)
+from ..spec import RunSpec
+
+router = APIRouter(prefix="/api/v1/runs/{run_id}/workers", tags=["workers"])
+
+ERRORS = responses(401, 403, 404)
+CONFLICT = responses(409)
+REGISTER_STATES = ("created", "running", "paused")
+SDE_STRATEGIES = ("gsde", "sde_obs")
+
+Slot = Annotated[int, Path(ge=0, le=10_000)]
+
+
+def slot_seed(run_seed: int, slot: int) -> int:
+    """A slot's noise seed: `SeedSequence([run seed, slot])`, first 32-bit word. Distinct streams per
+    slot, and the same run seed always hands out the same seeds (a run can be reproduced)."""
+    return int(np.random.SeedSequence([run_seed, slot]).generate_state(1, np.uint32)[0])
+
+
+def env_seed(run_seed: int, slot: int) -> int:
+    """A slot's env seed (resets, warm-up actions): `SeedSequence([run seed, slot, 1])`, first word."""
+    return int(np.random.SeedSequence([run_seed, slot, 1]).generate_state(1, np.uint32)[0])
+
+
+def worker_out(worker: models.Worker) -> WorkerOut:
+    return WorkerOut(
+        slot=worker.slot,
+        actor_id=worker.actor_id,
+        online=worker.online,
+        last_seen=worker.last_seen,
+        steps=worker.steps,
+        episodes=worker.episodes,
+        continuity_cost=worker.continuity_cost,
+        last_return=worker.last_return,
+        noise_seed=worker.noise_seed,
+        noise_resamples=worker.noise_resamples,
+        reseeds=worker.reseeds,
+        registered=worker.registered,
+        registered_at=worker.registered_at,
+    )
+
+
+def actor_argv(run: models.Run, spec: RunSpec, worker: models.Worker, zenoh: ZenohEndpoints) -> list[str]:
+    """steady-actor's command line for this worker."""
+    argv = [
+        "--run-id",
+        run.id,
+        "--actor-id",
+        worker.actor_id,
+        "--env",
+        spec.env,
+        "--seed",
+        str(env_seed(spec.seed, worker.slot)),
+        "--noise-seed",
+        str(worker.noise_seed),
+        "--control-hz",
+        repr(float(spec.control_hz)),
+    ]
+    if spec.env_kwargs:
+        argv += ["--env-kwargs", json.dumps(spec.env_kwargs, separators=(",", ":"))]
+    for module in spec.env_imports:
+        argv += ["--env-import", module]
+    for wrapper in spec.wrappers:
+        argv += ["--wrapper", wrapper]
+    if spec.sync_at_reset:
+        argv.append("--sync-at-reset")
+    argv += ["--zenoh-mode", zenoh.mode]
+    for endpoint in zenoh.connect:
+        argv += ["--zenoh-connect", endpoint]
+    for endpoint in zenoh.listen:
+        argv += ["--zenoh-listen", endpoint]
+    return argv
+
+
+def _worker_or_404(db: Session, run_id: str, slot: int) -> models.Worker:
+    worker = db.scalar(
+        select(models.Worker).where(models.Worker.run_id == run_id, models.Worker.slot == slot)
+    )
+    if worker is None:
+        raise HTTPException(404, detail=f"run {run_id} has no worker in slot {slot}")
+    return worker
+
+
+@router.get("", response_model=list[WorkerOut], responses=ERRORS)
+def list_workers(run_id: str, db: DbDep, principal: PrincipalDep) -> list[WorkerOut]:
+    """The run's workers by slot, with liveliness, progress and noise stream."""
+    readable_run(principal, db, run_id, robot_allowed=True)
+    rows = db.scalars(
+        select(models.Worker).where(models.Worker.run_id == run_id).order_by(models.Worker.slot)
+    )
+    return [worker_out(w) for w in rows]
+
+
+def _claim(db: Session, run: models.Run, spec: RunSpec, actor_id: str | None) -> models.Worker:
+    workers = db.scalars(select(models.Worker).where(models.Worker.run_id == run.id)).all()
+    if actor_id is not None:
+        for worker in workers:
+            if worker.actor_id == actor_id:
+                worker.registered = True
+                db.commit()
+                return worker
+    taken = {w.slot for w in workers}
+    free = [slot for slot in range(spec.workers) if slot not in taken]
+    if not free:
+        raise HTTPException(
+            409,
+            detail=f"all {spec.workers} worker slot(s) of run {run.id} are taken",
+            headers={"X-Steady-State": run.state},
+        )
+    slot = free[0]
+    name = actor_id or f"worker-{slot}"
+    if actor_id is None and any(w.actor_id == name for w in workers):
+        name = f"worker-{slot}-{secrets.token_hex(2)}"
+    worker = models.Worker(
+        run_id=run.id,
+        slot=slot,
+        actor_id=name,
+        noise_seed=slot_seed(spec.seed, slot),
+        noise_resamples=0,
+        reseeds=0,
+        registered=True,
+        online=False,
+        steps=0,
+        episodes=0,
+    )
+    db.add(worker)
+    db.commit()
+    return worker
+
+
+@router.post("/register", response_model=Assignment, responses={**ERRORS, **CONFLICT})
+def register_worker(
+    run_id: str,
+    services: ServicesDep,
+    db: DbDep,
+    principal: PrincipalDep,
+    body: Annotated[RegisterRequest | None, Body()] = None,
+) -> Assignment:
+    """Claim a worker slot (a robot token of this run, or an operator). Registering again with the
+    same actor_id returns the same slot and seed."""
+    run = readable_run(principal, db, run_id, robot_allowed=True)
+    if run.state not in REGISTER_STATES:
+        raise lifecycle.IllegalTransition(run_id, "register", run.state)
+    spec = RunSpec.from_stored(run.spec)
+    actor_id = body.actor_id if body else None
+    for attempt in range(3):  # two robots registering at once: the unique (run, slot) decides
+        try:
+            worker = _claim(db, run, spec, actor_id)
+            break
+        except IntegrityError:
+            db.rollback()
+            if attempt == 2:
+                raise HTTPException(409, detail="worker registration raced; try again") from None
+    zenoh = ZenohEndpoints(
+        mode=services.settings.actor_zenoh_mode,
+        connect=services.executor.actor_endpoints(run.learner_endpoint),
+        listen=list(services.settings.actor_zenoh_listen),
+    )
+    return Assignment(
+        run_id=run.id,
+        actor_id=worker.actor_id,
+        slot=worker.slot,
+        noise_seed=worker.noise_seed,
+        spec=spec,
+        zenoh=zenoh,
+        argv=actor_argv(run, spec, worker, zenoh),
+    )
+
+
+@router.post("/{slot}/reseed", response_model=WorkerOut, responses={**ERRORS, **CONFLICT})
+def reseed_worker(
+    run_id: str,
+    slot: Slot,
+    services: ServicesDep,
+    db: DbDep,
+    principal: PrincipalDep,
+    body: Annotated[ReseedRequest | None, Body()] = None,
+) -> WorkerOut:
+    """Restart a worker's noise stream from a new seed (given, or random); the actor is told over Zenoh."""
+    run = readable_run(principal, db, run_id, robot_allowed=False)
+    if run.state in lifecycle.TERMINAL:
+        raise lifecycle.IllegalTransition(run_id, "reseed", run.state)
+    worker = _worker_or_404(db, run_id, slot)
+    seed = body.seed if body is not None and body.seed is not None else secrets.randbits(32)
+    worker.noise_seed = seed
+    worker.noise_resamples = 0
+    worker.reseeds += 1
+    db.commit()
+    if services.bridge is not None:
+        services.bridge.command(
+            run_id, "reseed", f"slot {slot} reseeded", actor_id=worker.actor_id, seed=seed
+        )
+    services.hub.publish("worker", run_id, {"actor_id": worker.actor_id, "slot": slot, "noise_seed": seed})
+    return worker_out(worker)
+
+
+def _noise(services: Services, run_id: str, worker: models.Worker, strategy: str) -> NoiseOut:
+    if strategy not in SDE_STRATEGIES:
+        raise NoiseUnavailable(f"the run's exploration strategy {strategy} has no exploration matrix")
+    payload = services.bridge.latest_weights(run_id) if services.bridge is not None else None
+    if payload is None:
+        raise NoiseUnavailable("no weights have been published for this run yet")
+    try:
+        weights = decode(payload, expect=PolicyWeights)
+    except ProtocolError as error:
+        raise NoiseUnavailable(f"the latest weights do not decode: {error}") from None
+    shape = noise_shape(weights)
+    replay = services.noise if services.noise is not None else NoiseReplay()
+    standard = replay.draw(
+        (run_id, worker.slot), worker.noise_seed, worker.noise_resamples, (shape.noise_dim, shape.action_dim)
+    )
+    matrix = None if standard is None else (standard * shape.sigma).astype(np.float32)
+    return NoiseOut(
+        strategy=strategy,
+        seed=worker.noise_seed,
+        resample_count=worker.noise_resamples,
+        latent_dim=shape.noise_dim,
+        action_dim=shape.action_dim,
+        weights_version=shape.weights_version,
+        sigma=shape.sigma.astype(float).tolist(),
+        exploration_matrix=None if matrix is None else matrix.astype(float).tolist(),
+    )
+
+
+@router.get("/{slot}/noise", response_model=NoiseOut, responses={**ERRORS, **responses(409)})
+def worker_noise(
+    run_id: str, slot: Slot, services: ServicesDep, db: DbDep, principal: PrincipalDep
+) -> NoiseOut:
+    """The worker's current exploration matrix, recomputed from its recorded noise stream (seed and
+    resample count from its latest episode report) and sigma from the latest published log_std."""
+    run = readable_run(principal, db, run_id, robot_allowed=True)
+    worker = _worker_or_404(db, run_id, slot)
+    strategy = RunSpec.from_stored(run.spec).exploration.name
+    try:
+        return _noise(services, run_id, worker, strategy)
+    except NoiseUnavailable as error:
+        raise HTTPException(409, detail=str(error)) from None

@@ -1,0 +1,241 @@
+"""Request and response bodies of the REST api (the run spec itself is in `spec.py`)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Generic, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from steady_shared.messages import ID_PATTERN
+
+from .spec import RunSpec
+
+T = TypeVar("T")
+
+ActorId = Annotated[str, Field(pattern=ID_PATTERN, description="[A-Za-z0-9_.-], 1 to 64 characters.")]
+Seed = Annotated[int, Field(ge=0, le=2**32 - 1)]
+
+
+class _Request(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class Page(BaseModel, Generic[T]):
+    items: list[T]
+    total: int
+    limit: int
+    offset: int
+
+
+class Problem(BaseModel):
+    """An error body: `detail` says what went wrong."""
+
+    detail: str
+
+
+class Conflict(BaseModel):
+    """409: nothing was changed. For a state conflict, `state` is the run's current state and
+    `allowed_actions` what it allows; other conflicts (a taken run id, no free worker slot) carry
+    `detail` only."""
+
+    detail: str
+    state: str | None = None
+    allowed_actions: list[str] | None = None
+
+
+# -- users -----------------------------------------------------------------------------------
+class UserCreate(_Request):
+    name: str = Field(min_length=1, max_length=64)
+    role: Literal["admin", "operator", "robot"]
+    run_id: str | None = Field(
+        default=None,
+        validate_default=True,
+        description="Required for a robot (the one run it may use); not allowed for other roles.",
+    )
+
+    @field_validator("run_id")
+    @classmethod
+    def _robot_run(cls, value: str | None, info: ValidationInfo) -> str | None:
+        role = info.data.get("role")
+        if role == "robot" and not value:
+            raise ValueError("a robot token must be bound to a run")
+        if role in ("admin", "operator") and value is not None:
+            raise ValueError("only robot tokens are bound to a run")
+        return value
+
+
+class UserOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    name: str
+    role: str
+    run_id: str | None
+    created_at: datetime
+
+
+class UserCreated(UserOut):
+    token: str = Field(description="Shown once; only its hash is stored.")
+
+
+class Me(BaseModel):
+    name: str
+    role: str
+    run_id: str | None
+    user_id: int | None
+
+
+# -- runs ------------------------------------------------------------------------------------
+class RunOut(BaseModel):
+    id: str
+    name: str
+    state: Literal["created", "running", "paused", "stopping", "finished", "failed"]
+    spec: RunSpec
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    state_changed_at: datetime
+    allowed_actions: list[str]
+    num_timesteps: int
+    total_timesteps: int
+    n_updates: int
+    episodes: int
+    weights_version: int
+    learner_online: bool
+    learner_endpoint: str | None
+    workers_online: int
+    estopped: bool
+    stop_reason: str | None
+    error: str | None
+    last_status_at: datetime | None
+    counters: dict[str, int]
+    metrics: dict[str, float]
+
+
+class ActionRequest(_Request):
+    reason: str = Field(default="", max_length=1000)
+
+
+# -- workers ---------------------------------------------------------------------------------
+class WorkerOut(BaseModel):
+    slot: int
+    actor_id: str
+    online: bool
+    last_seen: datetime | None
+    steps: int
+    episodes: int
+    continuity_cost: float | None
+    last_return: float | None
+    noise_seed: int
+    noise_resamples: int
+    reseeds: int
+    registered: bool
+    registered_at: datetime
+
+
+class RegisterRequest(_Request):
+    actor_id: ActorId | None = Field(
+        default=None, description="Reuse this id (and its slot) if already registered; default worker-<slot>."
+    )
+
+
+class ZenohEndpoints(BaseModel):
+    mode: str
+    connect: list[str]
+    listen: list[str]
+
+
+class Assignment(BaseModel):
+    run_id: str
+    actor_id: str
+    slot: int
+    noise_seed: int
+    spec: RunSpec
+    zenoh: ZenohEndpoints
+    argv: list[str] = Field(description="steady-actor arguments for this worker.")
+
+
+class ReseedRequest(_Request):
+    seed: Seed | None = Field(default=None, description="New noise seed; default a random one.")
+
+
+class NoiseOut(BaseModel):
+    strategy: str
+    seed: int
+    resample_count: int
+    latent_dim: int
+    action_dim: int
+    weights_version: int
+    sigma: list[list[float]]
+    exploration_matrix: list[list[float]] | None = Field(
+        description="The current matrix (None before the first draw): the resample_count-th standard "
+        "normal draw of default_rng(seed), times sigma."
+    )
+
+
+# -- data ------------------------------------------------------------------------------------
+class EpisodeOut(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    actor_id: str
+    seq: int
+    episode: int
+    policy_version: int
+    steps_total: int
+    run_step: int
+    length: int
+    episode_return: float
+    continuity_cost: float
+    deterministic: bool
+    achieved_hz: float
+    jitter_p99_ms: float
+    dropped_batches: int
+    mean_abs_action_diff: float | None
+    reward_primary: float | None
+    reward_penalty: float | None
+    noise_seed: int | None
+    noise_resamples: int | None
+    weights_timesteps: int | None
+    eval_at_step: int | None
+    received_at: datetime
+
+
+class Series(BaseModel):
+    series: dict[str, list[Annotated[list[float], Field(min_length=2, max_length=2)]]] = Field(
+        description="name -> [[step, value], ...] in step order, at most max_points per name."
+    )
+    available: list[str] = Field(description="Every series name this run has data for.")
+    downsampling: str
+
+
+class CheckpointOut(BaseModel):
+    name: str
+    size: int
+    num_timesteps: int | None
+    created_at: datetime
+
+
+class Health(BaseModel):
+    status: str
+    checks: dict[str, Any] = Field(default_factory=dict)
+
+
+Responses = dict[int | str, dict[str, Any]]
+"""The `responses=` argument of a route."""
+
+_DESCRIPTIONS = {
+    401: "Missing or invalid token.",
+    403: "The token's role may not do this (or a robot token of another run).",
+    404: "No such id.",
+    409: "Not allowed in the run's current state; nothing changed.",
+    500: "The learner could not be started.",
+}
+
+
+def responses(*codes: int) -> Responses:
+    """Documented error responses for a route (409 uses the Conflict body, the rest Problem)."""
+    return {
+        code: {"model": Conflict if code == 409 else Problem, "description": _DESCRIPTIONS.get(code, "")}
+        for code in codes
+    }

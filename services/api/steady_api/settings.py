@@ -1,0 +1,86 @@
+"""The api's settings: one pydantic-settings class, read from `STEADY_*` environment variables.
+
+Built once by the `steady-api` command (or by a test) and passed to `create_app`; nothing reads the
+environment at import time. List values are written as JSON in the environment, for example
+`STEADY_ZENOH_LISTEN='["tcp/127.0.0.1:7450"]'`.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class ApiSettings(BaseSettings):
+    """Everything the api process needs; every field can be set as `STEADY_<FIELD NAME>`."""
+
+    model_config = SettingsConfigDict(env_prefix="STEADY_", extra="ignore", frozen=True)
+
+    database_url: str = "sqlite:///steady-api.db"
+    """SQLAlchemy URL: a SQLite file by default, or postgresql+psycopg://user:pass@host/db."""
+    admin_token: SecretStr | None = None
+    """A bootstrap admin token (`STEADY_ADMIN_TOKEN`); never stored. Or run `steady-api create-admin`."""
+    host: str = "127.0.0.1"
+    """Address uvicorn binds to."""
+    port: int = Field(default=8000, ge=0, le=65535)
+    """Port uvicorn binds to."""
+    migrate_on_start: bool = True
+    """Run `alembic upgrade head` when the app starts (else run `steady-api migrate` first)."""
+    runs_dir: Path = Path("runs")
+    """Each run's learner writes runs_dir/RUN_ID (checkpoints, logs, summary)."""
+    max_body_bytes: int = Field(default=1024 * 1024, ge=1024)
+    """Request bodies larger than this are refused with 413."""
+
+    executor: Literal["local", "external"] = "local"
+    """local: the api starts each run's learner as its own process (`python -m steady_learner.main`);
+    external: learners are started by someone else (a compose service) and only commanded over Zenoh."""
+    learner_python: str = sys.executable
+    """Interpreter that runs local learners."""
+    learner_host: str = "127.0.0.1"
+    """Local learners listen for actors on tcp/LEARNER_HOST:<free port>."""
+    learner_torch_threads: int = Field(default=1, ge=0)
+    """torch intra-op threads of a local learner (0: torch's default)."""
+    learner_extra_args: list[str] = Field(default_factory=list)
+    """Extra steady-learner flags for every local learner (e.g. ["--publish-every-s", "1"])."""
+    external_learner_connect: list[str] = Field(default_factory=list)
+    """external executor: the endpoints actors connect to (e.g. ["tcp/router:7447"])."""
+    stop_drain_s: float = Field(default=5.0, ge=0)
+    """On stop, wait this long at most for the actors to leave before interrupting the learner."""
+    supervise_every_s: float = Field(default=0.5, gt=0)
+    """How often learner processes are checked."""
+
+    zenoh_enabled: bool = True
+    """Open the Zenoh bridge (off only for tests of the REST layer alone)."""
+    zenoh_mode: Literal["peer", "client", "router"] = "peer"
+    zenoh_listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7450"])
+    """Endpoints the api's Zenoh session listens on; local learners connect to the first one."""
+    zenoh_connect: list[str] = Field(default_factory=list)
+    """Endpoints the api's Zenoh session connects to (a router in compose)."""
+    zenoh_config: str | None = None
+    """A json5 Zenoh config file (TLS, access control); the fields above override it."""
+    actor_zenoh_listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:0"])
+    """What an Assignment tells actors to listen on (peer mode on loopback by default)."""
+    actor_zenoh_mode: Literal["peer", "client"] = "peer"
+    """What an Assignment tells actors their Zenoh mode is."""
+
+    recorder_queue_size: int = Field(default=20_000, ge=10)
+    """Messages from Zenoh waiting to be written; beyond it they are dropped and counted."""
+    events_buffer: int = Field(default=1000, ge=10)
+    """Server-sent events kept for clients that reconnect with Last-Event-ID."""
+    log_level: str = "info"
+
+    @field_validator("zenoh_listen", "zenoh_connect", "external_learner_connect", "actor_zenoh_listen")
+    @classmethod
+    def _endpoints(cls, value: list[str]) -> list[str]:
+        for endpoint in value:
+            if "/" not in endpoint:
+                raise ValueError(f"zenoh endpoint {endpoint!r} must look like tcp/HOST:PORT")
+        return value
+
+    @property
+    def is_sqlite(self) -> bool:
+        return self.database_url.startswith("sqlite")

@@ -1,0 +1,192 @@
+"""`steady-local --api`: the same local run, driven through the control plane.
+
+One command still starts everything on this machine, but the way a user of the api would: it starts
+`steady-api` (SQLite in the runs folder, an admin token made for this session), creates the run over
+REST from the launcher's flags, starts it (the api launches and supervises the learner), makes a robot
+token for the run and starts each actor with nothing but the api URL, that token and the run id. Its
+progress comes from `GET /api/v1/runs/{id}`. The api keeps running after the run finishes when
+`--keep-api` is given, so the dashboard (`/dashboard`) and the REST routes stay available.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import secrets
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import yaml
+
+from .processes import Child, start, stop_all, tail
+
+FINAL_STATES = ("finished", "failed")
+
+
+class ApiError(RuntimeError):
+    """The api refused a request; the message has its answer."""
+
+
+def run_spec(args: argparse.Namespace, run_id: str) -> dict[str, Any]:
+    """The REST RunSpec for the launcher's flags (hyperparameters: the YAML entry, then -p)."""
+    hyperparams: dict[str, Any] = {}
+    if args.hyperparams:
+        loaded = yaml.safe_load(Path(args.hyperparams).read_text()) or {}
+        entry = args.hyperparams_entry or args.env
+        if loaded and all(isinstance(v, dict) for v in loaded.values()):
+            if entry not in loaded:
+                raise ApiError(f"{args.hyperparams} has no entry {entry!r}")
+            loaded = loaded[entry]
+        hyperparams.update(loaded)
+    for text in args.param:
+        key, _, value = text.partition("=")
+        hyperparams[key.strip()] = yaml.safe_load(value)
+    total = args.total_timesteps or hyperparams.get("n_timesteps") or 20_000
+    hyperparams.pop("n_timesteps", None)
+    exploration: dict[str, Any] = {"name": args.exploration or "gsde", "params": {}}
+    for text in args.exploration_param:
+        key, _, value = text.partition("=")
+        exploration["params"][key.strip()] = yaml.safe_load(value)
+    spec: dict[str, Any] = {
+        "name": run_id,
+        "run_id": run_id,
+        "env": args.env,
+        "wrappers": list(args.wrapper),
+        "algorithm": "sac",
+        "hyperparams": hyperparams,
+        "exploration": exploration,
+        "workers": args.actors,
+        "seed": args.seed,
+        "total_timesteps": int(float(total)),
+        "control_hz": args.control_hz,
+        "train_mode": args.train_mode,
+        "sync_at_reset": bool(args.sync_at_reset),
+    }
+    if args.eval_every_steps:
+        spec["eval"] = {"every_steps": args.eval_every_steps, "episodes": args.eval_episodes}
+    return spec
+
+
+class Api:
+    """A small REST client for the few calls the launcher makes."""
+
+    def __init__(self, url: str, token: str) -> None:
+        logging.getLogger("httpx").setLevel(logging.WARNING)  # no line per request in the progress view
+        self.client = httpx.Client(base_url=url, headers={"Authorization": f"Bearer {token}"}, timeout=30.0)
+
+    def call(self, method: str, path: str, body: Any = None) -> Any:
+        response = self.client.request(method, path, json=body)
+        if response.status_code >= 400:
+            raise ApiError(f"{method} {path}: {response.status_code} {response.text}")
+        return response.json() if response.content else None
+
+    def ready(self, timeout_s: float, api: Child) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if api.returncode is not None:
+                raise ApiError(f"the api exited with code {api.returncode}:\n{tail(api.log_path)}")
+            try:
+                if self.client.get("/readyz").status_code == 200:
+                    return
+            except httpx.TransportError:
+                pass
+            time.sleep(0.2)
+        raise ApiError(f"the api was not ready within {timeout_s:.0f} s:\n{tail(api.log_path)}")
+
+
+def run_with_api(args: argparse.Namespace, run_id: str, interrupt: Any, free_port: Any) -> tuple[int, Path]:
+    """Run through the api; returns (exit code, the learner's run folder)."""
+    runs_dir = args.runs_dir.resolve()
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    port = args.api_port or free_port()
+    url = f"http://127.0.0.1:{port}"
+    admin_token = secrets.token_urlsafe(32)
+    logs = runs_dir / run_id / "processes"
+    api_env = {
+        "STEADY_DATABASE_URL": f"sqlite:///{runs_dir / 'steady-api.db'}",
+        "STEADY_ADMIN_TOKEN": admin_token,
+        "STEADY_RUNS_DIR": str(runs_dir),
+        "STEADY_HOST": "127.0.0.1",
+        "STEADY_PORT": str(port),
+        "STEADY_ZENOH_LISTEN": json.dumps([f"tcp/127.0.0.1:{free_port()}"]),
+        "STEADY_LEARNER_TORCH_THREADS": str(args.torch_threads),
+    }
+    api_process = start("api", "steady_api", ["serve"], logs, extra_env=api_env)
+    api = Api(url, admin_token)
+    actors: list[Child] = []
+    code = 0
+    try:
+        api.ready(60.0, api_process)
+        run = api.call("POST", "/api/v1/runs", run_spec(args, run_id))
+        run_id = run["id"]
+        robot = api.call(
+            "POST", "/api/v1/users", {"name": f"{run_id}-robots", "role": "robot", "run_id": run_id}
+        )
+        api.call("POST", f"/api/v1/runs/{run_id}/start")
+        print(f"api {url} (admin token {admin_token}); dashboard {url}/dashboard", flush=True)
+        for index in range(args.actors):
+            summary = runs_dir / run_id / f"actor-{index}.json"
+            actors.append(
+                start(
+                    f"actor-{index}",
+                    "steady_actor.main",
+                    [
+                        "--api-url",
+                        url,
+                        "--token",
+                        robot["token"],
+                        "--run-id",
+                        run_id,
+                        "--summary-file",
+                        str(summary),
+                    ],
+                    logs,
+                )
+            )
+        last_line = 0.0
+        while True:
+            if interrupt.is_set():
+                api.call("POST", f"/api/v1/runs/{run_id}/stop")
+                code = 130
+                interrupt.clear()
+            failed = next((c for c in actors if c.returncode not in (None, 0)), None)
+            if failed is not None:
+                print(
+                    f"{failed.name} exited with code {failed.returncode}:\n{tail(failed.log_path)}",
+                    file=sys.stderr,
+                )
+                api.call("POST", f"/api/v1/runs/{run_id}/stop")
+                code = 1
+                break
+            run = api.call("GET", f"/api/v1/runs/{run_id}")
+            if run["state"] in FINAL_STATES:
+                break
+            if not args.quiet and time.monotonic() - last_line >= 2.0:
+                print(
+                    f"{run['state']}: {run.get('num_timesteps', 0)}/{run['spec']['total_timesteps']} steps, "
+                    f"{run.get('n_updates', 0)} gradient steps, {run.get('episodes', 0)} episodes, "
+                    f"weights v{run.get('weights_version', -1)}",
+                    flush=True,
+                )
+                last_line = time.monotonic()
+            time.sleep(0.5)
+        if run["state"] == "failed":
+            print(f"the run failed: {run.get('error') or run}", file=sys.stderr)
+            code = code or 1
+    except (ApiError, httpx.HTTPError) as error:
+        print(f"steady-local --api: {error}", file=sys.stderr)
+        code = 1
+    finally:
+        stop_all([actors], timeout_s=30.0)
+        if args.keep_api and code == 0:
+            print(
+                f"the api keeps running at {url} (admin token {admin_token}); Ctrl-C to stop it", flush=True
+            )
+            while not interrupt.is_set() and api_process.returncode is None:
+                time.sleep(0.2)
+        stop_all([[api_process]], timeout_s=30.0)
+    return code, runs_dir / run_id

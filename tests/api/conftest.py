@@ -1,0 +1,325 @@
+"""A real api server for the tests: `python -m steady_api serve` on a free loopback port, a real SQLite
+file in a temporary folder, a real Zenoh session (loopback, no multicast). httpx talks to it."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from steady_launcher.main import free_port
+
+ADMIN_TOKEN = "test-admin-token"
+
+TINY_HYPERPARAMS: dict[str, Any] = {
+    "policy_kwargs": {"net_arch": [16, 16]},
+    "buffer_size": 5000,
+    "batch_size": 32,
+    "learning_starts": 100,
+}
+
+
+def wait_until(condition: Callable[[], Any], timeout_s: float, what: str, every_s: float = 0.05) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        time.sleep(every_s)
+    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+
+
+@dataclass
+class ApiServer:
+    """One api process and what it needs; `restart()` keeps the database, ports and runs folder."""
+
+    root: Path
+    executor: str = "external"
+    env: dict[str, str] = field(default_factory=dict)
+    port: int = field(default_factory=free_port)
+    zenoh_port: int = field(default_factory=free_port)
+    process: subprocess.Popen[bytes] | None = None
+    starts: int = 0
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    @property
+    def zenoh_endpoint(self) -> str:
+        return f"tcp/127.0.0.1:{self.zenoh_port}"
+
+    @property
+    def db_path(self) -> Path:
+        return self.root / "api.db"
+
+    @property
+    def runs_dir(self) -> Path:
+        return self.root / "runs"
+
+    @property
+    def log_path(self) -> Path:
+        return self.root / f"api-{self.starts}.log"
+
+    def environment(self) -> dict[str, str]:
+        return {
+            **os.environ,
+            "PYTHONUNBUFFERED": "1",
+            "STEADY_DATABASE_URL": f"sqlite:///{self.db_path}",
+            "STEADY_ADMIN_TOKEN": ADMIN_TOKEN,
+            "STEADY_HOST": "127.0.0.1",
+            "STEADY_PORT": str(self.port),
+            "STEADY_ZENOH_LISTEN": f'["{self.zenoh_endpoint}"]',
+            "STEADY_RUNS_DIR": str(self.runs_dir),
+            "STEADY_EXECUTOR": self.executor,
+            "STEADY_LEARNER_TORCH_THREADS": "1",
+            "STEADY_SUPERVISE_EVERY_S": "0.2",
+            "STEADY_STOP_DRAIN_S": "3",
+            "STEADY_LOG_LEVEL": "info",
+            **self.env,
+        }
+
+    def start(self, timeout_s: float = 30.0) -> None:
+        self.starts += 1
+        log_file = open(self.log_path, "wb")  # noqa: SIM115 - the child owns it
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "steady_api", "serve"],
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=self.environment(),
+            start_new_session=True,
+        )
+        log_file.close()
+
+        def ready() -> bool:
+            assert self.process is not None
+            if self.process.poll() is not None:
+                raise AssertionError(f"the api exited with {self.process.returncode}:\n{self.log()}")
+            try:
+                return httpx.get(f"{self.url}/readyz", timeout=1.0).status_code == 200
+            except httpx.HTTPError:
+                return False
+
+        wait_until(ready, timeout_s, "the api to be ready", every_s=0.1)
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace")[-4000:]
+
+    def stop(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+            try:
+                self.process.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self.process = None
+
+    def kill(self) -> None:
+        """SIGKILL: the api dies without any cleanup."""
+        if self.process is not None:
+            self.process.kill()
+            self.process.wait()
+        self.process = None
+
+    def kill_learners(self) -> None:
+        """Learners outlive the api by design; a test run must not leave any behind."""
+        import sqlite3
+
+        if not self.db_path.exists():
+            return
+        with sqlite3.connect(self.db_path) as db:
+            rows = db.execute("SELECT id, learner_pid FROM runs WHERE learner_pid IS NOT NULL").fetchall()
+        for run_id, pid in rows:
+            try:
+                cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+            except OSError:
+                continue
+            if b"steady_learner" in cmdline and run_id.encode() in cmdline:
+                os.kill(pid, signal.SIGKILL)
+
+    def restart(self) -> None:
+        self.stop()
+        self.start()
+
+    def client(self, token: str | None = ADMIN_TOKEN, **kwargs: Any) -> httpx.Client:
+        headers = {"Authorization": f"Bearer {token}"} if token is not None else {}
+        return httpx.Client(base_url=self.url, headers=headers, timeout=30.0, **kwargs)
+
+
+def start_api(root: Path, **kwargs: Any) -> ApiServer:
+    root.mkdir(parents=True, exist_ok=True)
+    server = ApiServer(root=root, **kwargs)
+    server.start()
+    return server
+
+
+@pytest.fixture(scope="module")
+def api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ApiServer]:
+    """An api with the external executor (no learner processes), shared by a module's tests."""
+    server = start_api(tmp_path_factory.mktemp("api"))
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+@pytest.fixture(scope="session")
+def shared_api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ApiServer]:
+    """One external-executor api for every module that does not need a fresh database (a module
+    opts in by defining `api` from it), which saves a server start per module."""
+    server = start_api(tmp_path_factory.mktemp("shared-api"))
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+@pytest.fixture(scope="module")
+def admin(api: ApiServer) -> Iterator[httpx.Client]:
+    with api.client() as client:
+        yield client
+
+
+def make_run(client: httpx.Client, **spec: Any) -> dict[str, Any]:
+    body = {"name": "test-run", "env": "Pendulum-v1", "hyperparams": dict(TINY_HYPERPARAMS), **spec}
+    response = client.post("/api/v1/runs", json=body)
+    assert response.status_code == 201, response.text
+    result: dict[str, Any] = response.json()
+    return result
+
+
+def make_token(client: httpx.Client, role: str, run_id: str | None = None, name: str = "t") -> str:
+    response = client.post("/api/v1/users", json={"name": name, "role": role, "run_id": run_id})
+    assert response.status_code == 201, response.text
+    token: str = response.json()["token"]
+    return token
+
+
+class ZenohPeer:
+    """A Zenoh session in the test process, connected to the api's endpoint: it plays the learner and
+    the actors of a run (the real ones run in the end-to-end test) and listens to the api's commands."""
+
+    def __init__(self, api: ApiServer, run_id: str) -> None:
+        import zenoh
+        from steady_shared.keys import Keys
+        from steady_shared.session import ZenohSettings, open_session
+
+        self.run_id = run_id
+        self.keys = Keys(run_id)
+        self.session = open_session(ZenohSettings(connect=(api.zenoh_endpoint,), listen=("tcp/127.0.0.1:0",)))
+        self.commands: list[tuple[float, Any]] = []
+        self._zenoh = zenoh
+        self._subscriber = self.session.declare_subscriber(self.keys.commands(), self._on_command)
+        self._tokens: dict[str, Any] = {}
+        self._seq: dict[str, int] = {}
+        self._status_seq = 0
+
+    def _on_command(self, sample: Any) -> None:
+        from steady_shared.codec import decode
+        from steady_shared.messages import Command
+
+        self.commands.append((time.monotonic(), decode(sample.payload.to_bytes(), expect=Command)))
+
+    def put(self, key: str, message: Any) -> None:
+        from steady_shared.codec import encode
+
+        self.session.put(key, encode(message), congestion_control=self._zenoh.CongestionControl.BLOCK)
+
+    def episode(self, actor_id: str, **fields: Any) -> None:
+        from steady_shared.messages import EpisodeReport
+
+        seq = self._seq.get(actor_id, 0)
+        self._seq[actor_id] = seq + 1
+        values: dict[str, Any] = {
+            "run_id": self.run_id,
+            "actor_id": actor_id,
+            "seq": seq,
+            "policy_version": 0,
+            "episode": seq,
+            "steps_total": 200 * (seq + 1),
+            "length": 200,
+            "episode_return": -1000.0 + seq,
+            "continuity_cost": 0.5,
+            "deterministic": False,
+            "achieved_hz": 50.0,
+            "jitter_p99_ms": 0.2,
+            "dropped_batches": 0,
+            **fields,
+        }
+        self.put(self.keys.episodes(actor_id), EpisodeReport(**values))
+
+    def status(self, num_timesteps: int, **fields: Any) -> None:
+        from steady_shared.messages import LearnerStatus
+
+        values: dict[str, Any] = {
+            "run_id": self.run_id,
+            "seq": self._status_seq,
+            "num_timesteps": num_timesteps,
+            "total_timesteps": 20_000,
+            "n_updates": max(0, num_timesteps - 100),
+            "weights_version": 0,
+            "episodes": 1,
+            "counters": {"transport/lost": 0, "transport/transitions": num_timesteps},
+            "metrics": {"train/actor_loss": 1.5, "train/ent_coef": 0.1, "train/critic_loss": float("nan")},
+            **fields,
+        }
+        self._status_seq += 1
+        self.put(self.keys.learner_status(), LearnerStatus(**values))
+
+    def weights(
+        self, version: int, log_std: Any, *, obs_dim: int = 3, net_arch: tuple[int, ...] = (16, 16)
+    ) -> None:
+        import numpy as np
+        from steady_shared.messages import PolicyWeights
+        from steady_shared.policy import PolicyConfig
+
+        rng = np.random.default_rng(version)
+        arrays: dict[str, Any] = {}
+        inputs = obs_dim
+        for i, size in enumerate(net_arch):
+            arrays[f"latent.{i}.weight"] = rng.standard_normal((size, inputs)).astype(np.float32)
+            arrays[f"latent.{i}.bias"] = np.zeros(size, np.float32)
+            inputs = size
+        action_dim = log_std.shape[1]
+        arrays["mu.weight"] = rng.standard_normal((action_dim, inputs)).astype(np.float32)
+        arrays["mu.bias"] = np.zeros(action_dim, np.float32)
+        arrays["log_std"] = np.asarray(log_std, np.float32)
+        config = PolicyConfig(
+            activation="relu", clip_mean=2.0, use_expln=False, full_std=True, net_arch=net_arch
+        )
+        message = PolicyWeights(
+            run_id=self.run_id,
+            version=version,
+            num_timesteps=100 * version,
+            n_updates=10 * version,
+            arrays=arrays,
+            config=config.to_dict(),
+        )
+        self.put(self.keys.weights(), message)
+
+    def alive(self, actor_id: str, alive: bool = True) -> None:
+        if alive:
+            self._tokens[actor_id] = self.session.liveliness().declare_token(self.keys.actor_alive(actor_id))
+        elif actor_id in self._tokens:
+            self._tokens.pop(actor_id).undeclare()
+
+    def learner_alive(self, alive: bool = True) -> None:
+        self.alive("__learner__", False)
+        if alive:
+            self._tokens["__learner__"] = self.session.liveliness().declare_token(self.keys.learner_alive())
+
+    def close(self) -> None:
+        for token in self._tokens.values():
+            token.undeclare()
+        self._subscriber.undeclare()
+        self.session.close()

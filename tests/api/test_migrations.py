@@ -1,0 +1,60 @@
+"""The Alembic migrations: up from an empty SQLite file, in step with the models, down again; and the
+`steady-api migrate` / `create-admin` commands."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from alembic.autogenerate import compare_metadata
+from alembic.migration import MigrationContext
+from sqlalchemy import inspect
+from steady_api import migrate
+from steady_api.db import make_engine
+from steady_api.models import Base
+
+TABLES = {"users", "runs", "workers", "episodes", "metric_points"}
+
+
+def test_upgrade_from_empty_matches_the_models_and_downgrades(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'empty.db'}"
+    migrate.upgrade(url)
+    engine = make_engine(url)
+    try:
+        assert set(inspect(engine).get_table_names()) >= TABLES
+        with engine.connect() as connection:
+            context = MigrationContext.configure(connection, opts={"compare_type": True})
+            assert context.get_current_revision() == "0001"
+            assert compare_metadata(context, Base.metadata) == []
+        migrate.downgrade(url, "base")
+        assert not TABLES & set(inspect(engine).get_table_names())
+        migrate.upgrade(url)  # and up again
+        assert set(inspect(engine).get_table_names()) >= TABLES
+    finally:
+        engine.dispose()
+
+
+def test_migrate_and_create_admin_commands(tmp_path: Path) -> None:
+    env = {"STEADY_DATABASE_URL": f"sqlite:///{tmp_path / 'cli.db'}", "PATH": "/usr/bin:/bin"}
+    done = subprocess.run(
+        [sys.executable, "-m", "steady_api", "migrate"], env=env, capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0, done.stderr
+    created = subprocess.run(
+        [sys.executable, "-m", "steady_api", "create-admin", "--name", "root"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert created.returncode == 0, created.stderr
+    token = created.stdout.strip()
+    assert token.startswith("stdy_")
+    engine = make_engine(env["STEADY_DATABASE_URL"])
+    try:
+        with engine.connect() as connection:
+            rows = connection.exec_driver_sql("SELECT name, role, token_hash FROM users").all()
+    finally:
+        engine.dispose()
+    assert len(rows) == 1 and rows[0][:2] == ("root", "admin") and token not in rows[0][2]

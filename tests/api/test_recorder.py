@@ -1,0 +1,114 @@
+"""The recorder on its own (no server, no Zenoh): bad payloads are counted and skipped, and a batch the
+database refuses is written item by item so that only the bad item is lost."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, ClassVar
+
+import pytest
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, sessionmaker
+from steady_api import migrate, models
+from steady_api.bridge import Inbound, ZenohBridge
+from steady_api.db import make_engine, make_sessionmaker
+from steady_api.events import EventHub
+from steady_api.recorder import Recorder
+from steady_api.settings import ApiSettings
+from steady_api.telemetry import Telemetry
+from steady_shared.codec import encode
+from steady_shared.messages import EpisodeReport
+
+
+def report(actor_id: str, seq: int, run_id: str = "r") -> bytes:
+    return encode(
+        EpisodeReport(
+            run_id=run_id,
+            actor_id=actor_id,
+            seq=seq,
+            policy_version=-1,
+            episode=seq,
+            steps_total=100 * (seq + 1),
+            length=100,
+            episode_return=-1.0,
+            continuity_cost=0.25,
+            deterministic=False,
+            achieved_hz=0.0,
+            jitter_p99_ms=0.0,
+            dropped_batches=0,
+        )
+    )
+
+
+def episode(actor_id: str, seq: int, payload: bytes | None = None, run_id: str = "r") -> Inbound:
+    key = f"steady/r/actor/{actor_id}/episodes"
+    return Inbound(
+        "episode", "r", key, payload=payload or report(actor_id, seq, run_id), received=time.time()
+    )
+
+
+class FlakyRecorder(Recorder):
+    """A recorder with one more message kind that the database always refuses."""
+
+    def _refused(self, db: Session, item: Inbound) -> None:
+        raise IntegrityError("INSERT ...", {}, Exception("simulated constraint violation"))
+
+    _HANDLERS: ClassVar[dict[str, Any]] = {**Recorder._HANDLERS, "refused": _refused}
+
+
+@pytest.fixture
+def recorder(tmp_path: Path) -> Iterator[tuple[FlakyRecorder, sessionmaker[Session], Telemetry]]:
+    url = f"sqlite:///{tmp_path / 'rec.db'}"
+    migrate.upgrade(url)
+    engine = make_engine(url)
+    sessions = make_sessionmaker(engine)
+    with sessions() as db:
+        db.add(
+            models.Run(
+                id="r", name="r", env="e", state="running", spec={}, run_dir=".", total_timesteps=1,
+                counters={}, status_metrics={},
+            )
+        )  # fmt: skip
+        db.commit()
+    telemetry = Telemetry()
+    bridge = ZenohBridge(ApiSettings(), telemetry)
+    rec = FlakyRecorder(bridge, sessions, EventHub(), telemetry)
+    rec.start()
+    try:
+        yield rec, sessions, telemetry
+    finally:
+        rec.stop()
+        engine.dispose()
+
+
+def _sample(telemetry: Telemetry, name: str, **labels: str) -> float:
+    value = telemetry.registry.get_sample_value(name, labels)
+    return 0.0 if value is None else value
+
+
+def test_bad_input_is_counted_and_a_refused_batch_loses_only_the_bad_item(
+    recorder: tuple[FlakyRecorder, sessionmaker[Session], Telemetry],
+) -> None:
+    rec, sessions, telemetry = recorder
+    items = [
+        episode("a", 0),
+        episode("a", 1, payload=b"\x81\xa1v\x07"),  # not a valid message
+        episode("a", 2, run_id="another-run"),  # names another run
+        Inbound("refused", "r", "k", received=time.time()),
+        episode("b", 0),
+    ]
+    for item in items:
+        rec.bridge.inbox.put(item)
+    assert rec.wait_idle(10)
+    with sessions() as db:
+        recorded = db.execute(select(models.Episode.actor_id, models.Episode.seq)).all()
+        workers = {w.actor_id: w.slot for w in db.scalars(select(models.Worker))}
+    assert sorted(recorded) == [("a", 0), ("b", 0)]
+    assert workers == {"a": 0, "b": 1}
+    assert _sample(telemetry, "steady_api_bridge_rejected_total", kind="schema_version") == 1
+    assert _sample(telemetry, "steady_api_bridge_rejected_total", kind="key_mismatch") == 1
+    assert _sample(telemetry, "steady_api_bridge_rejected_total", kind="database") == 1
+    assert _sample(telemetry, "steady_api_bridge_recorded_total", kind="episode") == 2

@@ -1,0 +1,135 @@
+"""The api's run spec against the learner it drives: the same hyperparameter names and rules, and
+command lines that steady-learner and steady-actor parse back to the spec's values."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+from pydantic import ValidationError
+from steady_api import spec as api_spec
+from steady_api.executor import learner_argv, yaml_value
+from steady_api.settings import ApiSettings
+from steady_api.spec import RunSpec
+from steady_learner import params as learner_params
+from steady_learner.main import run_exploration
+from steady_learner.params import ParamsError, SACParams, load_params
+from steady_learner.settings import build_parser, settings_from_args
+
+
+def test_hyperparameter_names_follow_the_learner() -> None:
+    learner = {f for f in SACParams.__dataclass_fields__}
+    assert set(api_spec.SACHyperparams.model_fields) == learner | {"policy"}
+    assert set(api_spec.POLICY_KWARGS) == learner_params.POLICY_KWARGS
+    assert set(api_spec.ACTIVATIONS) == set(learner_params.ACTIVATIONS)
+    assert set(api_spec.ROBOT_SIDE_KEYS) == learner_params.ROBOT_SIDE_KEYS
+
+
+VALID: list[dict[str, Any]] = [
+    {},
+    {"learning_rate": 1e-5, "buffer_size": 5000, "batch_size": 32, "learning_starts": 0},
+    {"learning_rate": "lin_7.3e-4", "train_freq": [1, "episode"], "gradient_steps": -1},
+    {"ent_coef": "auto_0.1", "target_entropy": -2.0, "tau": 0.02, "gamma": 0.98},
+    {"ent_coef": 0.2, "use_sde_at_warmup": True, "sde_sample_freq": 8, "train_freq": 4},
+    {
+        "policy_kwargs": {
+            "net_arch": [64, 64],
+            "log_std_init": -3,
+            "use_expln": True,
+            "activation_fn": "nn.Tanh",
+        }
+    },
+    {"policy_kwargs": "dict(log_std_init=-3, net_arch=[400, 300])", "policy": "MlpPolicy"},
+    {"policy_kwargs": {"net_arch": {"pi": [32], "qf": [64, 64]}, "n_critics": 3, "clip_mean": 2.0}},
+]
+INVALID: list[dict[str, Any]] = [
+    {"learning_rate": -1.0},
+    {"learning_rate": "quick"},
+    {"gradient_steps": 0},
+    {"train_freq": [1, "hour"]},
+    {"ent_coef": "manual"},
+    {"sde_sample_freq": 0},
+    {"policy_kwargs": {"net_arch": [-1]}},
+    {"policy_kwargs": {"activation_fn": "nn.Sigmoid"}},
+    {"policy_kwargs": {"full_std": True}},
+    {"policy": "CnnPolicy"},
+    {"frame_stack": 4},
+    {"lr": 0.1},
+]
+
+
+@pytest.mark.parametrize("hyper", VALID)
+def test_what_the_api_accepts_the_learner_accepts(hyper: dict[str, Any]) -> None:
+    spec = RunSpec.model_validate({"name": "x", "env": "Pendulum-v1", "hyperparams": hyper})
+    SACParams.from_zoo({**spec.hyperparams.given(), "n_timesteps": spec.total_timesteps})
+
+
+@pytest.mark.parametrize("hyper", INVALID)
+def test_what_the_learner_refuses_the_api_refuses(hyper: dict[str, Any]) -> None:
+    with pytest.raises(ValidationError):
+        RunSpec.model_validate({"name": "x", "env": "Pendulum-v1", "hyperparams": hyper})
+    with pytest.raises((ParamsError, TypeError)):
+        SACParams.from_zoo(hyper)
+
+
+@pytest.mark.parametrize(
+    "value", [1e-5, 3e-4, 0.5, 1e20, -2.5e-7, 7, True, "auto", "lin_7.3e-4", [1, "episode"], {"a": [1.5e-3]}]
+)
+def test_values_survive_the_learners_yaml_reading(value: Any) -> None:
+    assert yaml.safe_load(yaml_value(value)) == value
+
+
+EXPLORATIONS = [
+    {"name": "gsde", "params": {"sample_freq": 8}},
+    {"name": "gsde"},
+    {"name": "sde_obs", "params": {"sample_freq": -1}},
+    {"name": "gaussian"},
+    {"name": "ou", "params": {"sigma": 0.3, "theta": 0.15, "dt": 0.02}},
+    {"name": "param_noise", "params": {"sigma": 0.2, "desired_action_stddev": 0.1}},
+    {"name": "none"},
+    {"name": "lowpass", "params": {"cutoff_hz": 2.5, "order": 3}},
+]
+
+
+@pytest.mark.parametrize("exploration", EXPLORATIONS)
+def test_learner_command_line_parses_back_to_the_spec(tmp_path: Path, exploration: dict[str, Any]) -> None:
+    spec = RunSpec.model_validate(
+        {
+            "name": "argv",
+            "env": "Pendulum-v1",
+            "hyperparams": {
+                "learning_rate": 1e-5,
+                "policy_kwargs": {"net_arch": [16, 16]},
+                "train_freq": [1, "episode"],
+                "ent_coef": "auto_0.1",
+            },
+            "exploration": exploration,
+            "train_mode": "episodic",
+            "seed": 42,
+            "total_timesteps": 777,
+            "eval": {"every_steps": 300, "episodes": 2},
+            "checkpoint_every_steps": 250,
+        }
+    )
+    settings = ApiSettings(learner_extra_args=["--publish-every-s", "1.5"])
+    argv = learner_argv("run-1", spec, tmp_path, "tcp/127.0.0.1:7000", ["tcp/127.0.0.1:7450"], settings)
+    args = build_parser().parse_args(argv)
+    learner = settings_from_args(args)
+    params = load_params(args.hyperparams, args.param, env_id=args.env_id)
+    assert (learner.run_id, learner.run_dir, learner.train_mode, learner.seed) == (
+        "run-1",
+        tmp_path,
+        "episodic",
+        42,
+    )
+    assert learner.zenoh.listen == ("tcp/127.0.0.1:7000",) and learner.zenoh.connect == (
+        "tcp/127.0.0.1:7450",
+    )
+    assert (learner.eval_every_steps, learner.eval_episodes, learner.checkpoint_every_steps) == (300, 2, 250)
+    assert learner.publish_every_s == 1.5
+    assert params.learning_rate == 1e-5 and params.n_timesteps == 777 and params.ent_coef == "auto_0.1"
+    assert params.policy_kwargs == {"net_arch": [16, 16]} and params.train_freq == [1, "episode"]
+    strategy = run_exploration(learner, params)
+    assert strategy == spec.exploration_strategy()

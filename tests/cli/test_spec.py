@@ -1,0 +1,87 @@
+"""Run specs from files and flags: flags override, KEY=VALUE values are read as JSON when they parse."""
+
+import json
+from pathlib import Path
+
+import pytest
+from steady_cli.spec import SpecError, build_spec, parse_assignment, parse_value
+
+NO_FLAGS: dict = {
+    "scalars": {},
+    "hyperparams": [],
+    "env_kwargs": [],
+    "exploration": None,
+    "exploration_params": [],
+    "eval_every_steps": None,
+    "eval_episodes": None,
+}
+
+
+def test_values_are_json_when_they_parse() -> None:
+    assert parse_value("3e-4") == pytest.approx(3e-4)
+    assert parse_value("true") is True
+    assert parse_value("[64, 64]") == [64, 64]
+    assert parse_value("tanh") == "tanh"
+    assert parse_value('"8"') == "8"
+    assert parse_assignment("learning_rate = 0.001", "-p") == ("learning_rate", 0.001)
+    with pytest.raises(SpecError, match="-p expects KEY=VALUE"):
+        parse_assignment("learning_rate", "-p")
+
+
+def test_yaml_file_merged_with_flags(tmp_path: Path) -> None:
+    spec_file = tmp_path / "run.yaml"
+    spec_file.write_text(
+        "name: demo\nenv: Pendulum-v1\nworkers: 1\nhyperparams:\n  learning_rate: 0.001\n  gamma: 0.98\n"
+        "exploration:\n  name: gsde\n  params:\n    sde_sample_freq: 8\n"
+    )
+    spec = build_spec(
+        spec_file,
+        scalars={"workers": 2, "seed": None, "name": "override"},
+        hyperparams=["gamma=0.99", "batch_size=64"],
+        env_kwargs=["g=9.81"],
+        exploration=None,
+        exploration_params=["log_std_init=-2"],
+        eval_every_steps=1000,
+        eval_episodes=None,
+    )
+    assert spec == {
+        "name": "override",
+        "env": "Pendulum-v1",
+        "workers": 2,
+        "hyperparams": {"learning_rate": 0.001, "gamma": 0.99, "batch_size": 64},
+        "env_kwargs": {"g": 9.81},
+        "exploration": {"name": "gsde", "params": {"sde_sample_freq": 8, "log_std_init": -2}},
+        "eval": {"every_steps": 1000},
+    }
+
+
+def test_json_file_and_flags_only(tmp_path: Path) -> None:
+    spec_file = tmp_path / "run.json"
+    spec_file.write_text(json.dumps({"env": "Pendulum-v1", "eval": {"episodes": 3}}))
+    spec = build_spec(spec_file, **{**NO_FLAGS, "eval_every_steps": 500, "exploration": "gsde"})
+    assert spec == {
+        "env": "Pendulum-v1",
+        "eval": {"episodes": 3, "every_steps": 500},
+        "exploration": {"name": "gsde", "params": {}},
+    }
+    assert build_spec(None, **{**NO_FLAGS, "scalars": {"env": "Pendulum-v1", "seed": 3}}) == {
+        "env": "Pendulum-v1",
+        "seed": 3,
+    }
+
+
+@pytest.mark.parametrize(
+    ("text", "suffix", "message"),
+    [
+        ("{not json", ".json", "not valid JSON"),
+        ("- a\n- b\n", ".yaml", "must be a mapping, got list"),
+        ("a: [1, 2\n", ".yml", "not valid YAML"),
+    ],
+)
+def test_bad_files_name_the_problem(tmp_path: Path, text: str, suffix: str, message: str) -> None:
+    path = tmp_path / f"spec{suffix}"
+    path.write_text(text)
+    with pytest.raises(SpecError, match=message):
+        build_spec(path, **NO_FLAGS)
+    with pytest.raises(SpecError, match="cannot read spec file"):
+        build_spec(tmp_path / "missing.yaml", **NO_FLAGS)
