@@ -1,6 +1,7 @@
-# docker compose up: a Zenoh router, the learner and two simulated PyBullet robots.
-# The same processes run without Docker through `steady-local` (see README).
-# The api service joins here with issue 4; until then runs are configured by the learner's flags.
+# docker compose up: a Zenoh router, the api, the learner and two simulated PyBullet robots.
+# The same processes run without Docker through `steady-local` (see README; `--api` adds the api).
+# Here the learner is its own service (the api's "external" executor): create the run over REST with
+# "run_id": "cheetah" to record and command it (docs/api.md). Set STEADY_ADMIN_TOKEN before `up`.
 
 x-actor: &actor
   build:
@@ -19,6 +20,32 @@ services:
     command: ["--listen", "tcp/0.0.0.0:7447"]
     ports:
       - "127.0.0.1:7447:7447"
+
+  api:
+    build:
+      context: .
+      dockerfile: services/api/Dockerfile
+    environment:
+      STEADY_ADMIN_TOKEN: ${STEADY_ADMIN_TOKEN:?set STEADY_ADMIN_TOKEN}
+      STEADY_HOST: 0.0.0.0
+      STEADY_PORT: "8000"
+      STEADY_DATABASE_URL: sqlite:////app/data/steady-api.db
+      STEADY_EXECUTOR: external
+      STEADY_ZENOH_MODE: client
+      STEADY_ZENOH_CONNECT: '["tcp/router:7447"]'
+      STEADY_ZENOH_LISTEN: "[]"
+      STEADY_EXTERNAL_LEARNER_CONNECT: '["tcp/router:7447"]'
+      STEADY_ACTOR_ZENOH_MODE: client
+      STEADY_ACTOR_ZENOH_LISTEN: "[]"
+      STEADY_RUNS_DIR: /app/runs
+    volumes:
+      - ./runs:/app/runs
+      - api-data:/app/data
+    ports:
+      - "127.0.0.1:8000:8000"
+    depends_on:
+      router:
+        condition: service_started
 
   learner:
     build:
@@ -58,3 +85,6 @@ services:
       - --control-hz=30
       - --zenoh-mode=client
       - --zenoh-connect=tcp/router:7447
+
+volumes:
+  api-data:

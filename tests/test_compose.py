@@ -4,6 +4,7 @@ that exists, runs an entry point the packages define, and the flags it passes pa
 import tomllib
 from pathlib import Path
 
+import pytest
 import yaml
 from steady_actor.main import build_parser as actor_parser
 from steady_learner.settings import build_parser as learner_parser
@@ -28,7 +29,7 @@ def _entrypoint(dockerfile: Path) -> str:
 def test_every_service_builds_from_a_dockerfile_with_a_known_entry_point() -> None:
     compose = yaml.safe_load((ROOT / "compose.yaml").read_text())
     scripts = _entry_points()
-    assert {"router", "learner", "robot-0", "robot-1"} <= set(compose["services"])
+    assert {"router", "api", "learner", "robot-0", "robot-1"} <= set(compose["services"])
     for name, service in compose["services"].items():
         dockerfile = ROOT / service["build"]["context"] / service["build"]["dockerfile"]
         assert dockerfile.is_file(), name
@@ -49,3 +50,15 @@ def test_the_flags_compose_passes_parse() -> None:
     for robot in ("robot-0", "robot-1"):
         actor = actor_parser().parse_args(compose[robot]["command"])
         assert actor.run_id == learner.run_id and actor.zenoh_connect == ["tcp/router:7447"]
+
+
+def test_the_api_settings_compose_passes_are_valid(monkeypatch: pytest.MonkeyPatch) -> None:
+    from steady_api.settings import ApiSettings
+
+    environment = yaml.safe_load((ROOT / "compose.yaml").read_text())["services"]["api"]["environment"]
+    for key, value in environment.items():
+        monkeypatch.setenv(key, "compose-token" if key == "STEADY_ADMIN_TOKEN" else str(value))
+    settings = ApiSettings()
+    assert settings.executor == "external" and settings.zenoh_mode == "client"
+    assert settings.zenoh_connect == ["tcp/router:7447"] and settings.zenoh_listen == []
+    assert settings.external_learner_connect == ["tcp/router:7447"] and settings.port == 8000
