@@ -119,7 +119,7 @@ def test_every_kind_of_bad_input_is_rejected_and_counted(
     bad = {
         "dtype": msgpack.packb(wrong_dtype, use_bin_type=True),
         "malformed": b"\xc1garbage",
-        "schema_version": msgpack.packb({"v": 2, "type": "transition_batch"}),
+        "schema_version": msgpack.packb({"v": 1, "type": "transition_batch"}),  # an older schema
         "shape": None,  # wrong observation size for this run: a space mismatch
         "non_finite": bytes(nan),
         "oversized": b"\x00" * 100_000,
