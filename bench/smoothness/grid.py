@@ -214,7 +214,10 @@ class Grid:
             return None
         path = self.result_path(run)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({"row": row, "config": self.config(run), "command": argv}, indent=2))
+        # written under another name and renamed: a parallel job listing results/ never reads half a file
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(json.dumps({"row": row, "config": self.config(run), "command": argv}, indent=2))
+        tmp.replace(path)
         print(
             f"[{time.strftime('%H:%M:%S')}] done {name}: final eval return {row['final_eval_return']:.1f}, "
             f"C_train {row['train_continuity_cost']:.3f}, {wall:.0f} s ({row['steps_per_s']:.1f} steps/s), "
