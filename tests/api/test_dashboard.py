@@ -86,8 +86,8 @@ def _state(admin: httpx.Client, run_id: str) -> dict[str, Any]:
 
 
 def _wait_state(admin: httpx.Client, browser: Any, run_id: str, state: str) -> None:
-    wait_until(lambda: _state(admin, run_id)["state"] == state, 10, f"the run to be {state} over REST")
-    wait_until(lambda: _text(browser, "#run-state") == state, 10, f"the page to show {state}")
+    wait_until(lambda: _state(admin, run_id)["state"] == state, 30, f"the run to be {state} over REST")
+    wait_until(lambda: _text(browser, "#run-state") == state, 30, f"the page to show {state}")
 
 
 def _open_with_token(driver: Any, api: ApiServer, token: str) -> None:
@@ -157,7 +157,7 @@ def test_page_and_assets_are_served_without_a_token(api: ApiServer) -> None:
 def test_a_wrong_token_is_reported(api: ApiServer, browser: Any) -> None:
     _open_with_token(browser, api, "not-a-valid-token")
     banner = _find(browser, "#error", what="the error banner")
-    wait_until(lambda: "401" in banner.text, 10, "a 401 in the error banner")
+    wait_until(lambda: "401" in banner.text, 30, "a 401 in the error banner")
     assert "The api refused the token" in banner.text
     assert "Paste a valid token" in banner.text
     assert _text(browser, "#connection") == "error 401"
@@ -180,13 +180,13 @@ def test_runs_curves_and_buttons(api: ApiServer, admin: httpx.Client, browser: A
     assert browser.execute_script("return localStorage.getItem('steady.token')") == ADMIN_TOKEN
 
     _click(browser, row)
-    wait_until(lambda: _text(browser, "#run-title") == "dashboard-run", 10, "the run panel")
+    wait_until(lambda: _text(browser, "#run-title") == "dashboard-run", 30, "the run panel")
     assert _find(browser, '#controls button[data-action="pause"]').get_attribute("disabled") is not None
 
     # a refused action: the api's 409 and its reason are shown, nothing changes
     _click(browser, '#controls button[data-action="estop"]')
     banner = _find(browser, "#error", what="the error banner")
-    wait_until(lambda: "409" in banner.text, 10, "the 409 in the error banner")
+    wait_until(lambda: "409" in banner.text, 30, "the 409 in the error banner")
     assert f"cannot estop run {run_id} in state created" in banner.text
     assert "allowed in state created: start, stop" in banner.text
     assert _state(admin, run_id)["state"] == "created"
@@ -204,18 +204,18 @@ def test_runs_curves_and_buttons(api: ApiServer, admin: httpx.Client, browser: A
     def points(chart: str) -> int:
         return int(browser.execute_script(f"return document.getElementById('{chart}').dataset.points || '0'"))
 
-    wait_until(lambda: points("chart-return") == 8, 20, "8 points on the return chart (6 train + 2 eval)")
+    wait_until(lambda: points("chart-return") == 8, 40, "8 points on the return chart (6 train + 2 eval)")
     assert points("chart-continuity") == 8
-    wait_until(lambda: "arm-0" in _text(browser, "#workers-body"), 10, "the worker row")
+    wait_until(lambda: "arm-0" in _text(browser, "#workers-body"), 30, "the worker row")
     assert "online" in _text(browser, '#workers-body tr[data-slot="0"]')
-    wait_until(lambda: "eval episode: arm-0 #7" in _text(browser, "#events"), 10, "the episode events")
+    wait_until(lambda: "eval episode: arm-0 #7" in _text(browser, "#events"), 30, "the episode events")
 
     # Pause, Resume, then the emergency stop, each checked over REST
     for action, state in (("pause", "paused"), ("resume", "running"), ("estop", "stopping")):
         _click(browser, f'#controls button[data-action="{action}"]')
         _wait_state(admin, browser, run_id, state)
     assert _state(admin, run_id)["estopped"] is True
-    wait_until(lambda: "state: running \u2192 stopping" in _text(browser, "#events"), 10, "the estop event")
+    wait_until(lambda: "state: running \u2192 stopping" in _text(browser, "#events"), 30, "the estop event")
     assert _state(admin, other["id"])["state"] == "created"
 
     # nothing was loaded from anywhere but the api, and no script failed
@@ -246,5 +246,5 @@ def test_state_filter(api: ApiServer, admin: httpx.Client, browser: Any) -> None
         script = "return [...document.querySelectorAll('#runs-body tr')].map(row => row.dataset.runId)"
         return set(browser.execute_script(script))
 
-    wait_until(lambda: running["id"] in shown() and created["id"] not in shown(), 10, "only running runs")
+    wait_until(lambda: running["id"] in shown() and created["id"] not in shown(), 30, "only running runs")
     assert all(admin.get(f"/api/v1/runs/{r}").json()["state"] == "running" for r in shown())

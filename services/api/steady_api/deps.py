@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Annotated
 
@@ -37,7 +37,12 @@ class Services:
     noise: NoiseReplay | None = None
 
 
-def get_services(request: Request) -> Services:
+# The dependencies below are `async def` on purpose: FastAPI runs every sync dependency in its
+# threadpool, a thread hop per dependency per request. These only read app state or run one indexed
+# SQLite lookup (WAL: readers never wait for the recorder's writes), so the event loop does them.
+
+
+async def get_services(request: Request) -> Services:
     services: Services | None = getattr(request.app.state, "services", None)
     if services is None:
         raise HTTPException(503, detail="the api is starting or stopping")
@@ -47,7 +52,7 @@ def get_services(request: Request) -> Services:
 ServicesDep = Annotated[Services, Depends(get_services)]
 
 
-def get_db(services: ServicesDep) -> Iterator[Session]:
+async def get_db(services: ServicesDep) -> AsyncIterator[Session]:
     session = services.sessions()
     try:
         yield session
@@ -60,7 +65,7 @@ DbDep = Annotated[Session, Depends(get_db)]
 _bearer = HTTPBearer(auto_error=False, description="A Steady token: `Authorization: Bearer <token>`.")
 
 
-def get_principal(
+async def get_principal(
     services: ServicesDep,
     db: DbDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
@@ -77,11 +82,11 @@ def get_principal(
 PrincipalDep = Annotated[Principal, Depends(get_principal)]
 
 
-def admin(principal: PrincipalDep) -> Principal:
+async def admin(principal: PrincipalDep) -> Principal:
     return require(principal, "admin")
 
 
-def staff(principal: PrincipalDep) -> Principal:
+async def staff(principal: PrincipalDep) -> Principal:
     """admin or operator"""
     return require(principal, "admin", "operator")
 
