@@ -194,6 +194,13 @@ def test_the_api_catches_up_after_a_restart(tmp_path: Path) -> None:
             peer.learner_alive()
             peer.alive("a")
             wait_until(lambda: get(admin, f"/api/v1/runs/{run_id}")["learner_online"], 10, "learner online")
+            wait_until(
+                lambda: any(
+                    w["actor_id"] == "a" and w["online"] for w in get(admin, f"/api/v1/runs/{run_id}/workers")
+                ),
+                20,
+                "worker a recorded before the api goes down",
+            )
             server.kill()  # no shutdown at all; the data plane goes on without it
             peer.status(300)
             peer.alive("b")
