@@ -13,6 +13,7 @@ adds action noise in, and clip there before rescaling to env units.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Mapping
 from typing import Any
@@ -31,7 +32,7 @@ PARAM_NOISE_STATES = 256
 """Recent observations kept to measure the perturbed policy's distance in action space."""
 
 
-class Explorer:
+class Explorer(ABC):
     """Base class: the noise seed, the draw counter and the helpers to (un)normalise actions."""
 
     name = ""
@@ -51,19 +52,19 @@ class Explorer:
         self.resamples = 0
         self._rng = np.random.default_rng(self.noise_seed)
 
-    def start_episode(self) -> None:
+    def start_episode(self) -> None:  # noqa: B027 - a hook: most strategies keep no episode state
         """Called at every episode start, before the first action."""
 
-    def on_policy(self, policy: SACActorPolicy) -> None:
+    def on_policy(self, policy: SACActorPolicy) -> None:  # noqa: B027 - a hook, like start_episode
         """Called whenever new weights are installed."""
 
     def resample_due(self, step: int) -> bool:
         """Whether a new noise window starts at ``step`` (the loop's "resample" swap point)."""
         return True
 
+    @abstractmethod
     def action(self, policy: SACActorPolicy, obs: np.ndarray, step: int) -> np.ndarray:
         """The exploratory action in env units for ``obs`` at ``step`` of the episode."""
-        raise NotImplementedError
 
     def normalise(self, action: np.ndarray) -> np.ndarray:
         out: np.ndarray = (2.0 * (action - self.low) / (self.high - self.low) - 1.0).astype(np.float32)
