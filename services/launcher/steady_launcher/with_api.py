@@ -21,6 +21,7 @@ from typing import Any
 
 import httpx
 import yaml
+from steady_learner.settings import parse_key_values
 
 from .processes import Child, start, stop_all, tail
 
@@ -42,15 +43,13 @@ def run_spec(args: argparse.Namespace, run_id: str) -> dict[str, Any]:
                 raise ApiError(f"{args.hyperparams} has no entry {entry!r}")
             loaded = loaded[entry]
         hyperparams.update(loaded)
-    for text in args.param:
-        key, _, value = text.partition("=")
-        hyperparams[key.strip()] = yaml.safe_load(value)
+    hyperparams.update(parse_key_values(args.param, "hyperparameter override"))
     total = args.total_timesteps or hyperparams.get("n_timesteps") or 20_000
     hyperparams.pop("n_timesteps", None)
-    exploration: dict[str, Any] = {"name": args.exploration or "gsde", "params": {}}
-    for text in args.exploration_param:
-        key, _, value = text.partition("=")
-        exploration["params"][key.strip()] = yaml.safe_load(value)
+    exploration = {
+        "name": args.exploration or "gsde",
+        "params": parse_key_values(args.exploration_param, "exploration parameter"),
+    }
     spec: dict[str, Any] = {
         "name": run_id,
         "run_id": run_id,
@@ -177,7 +176,7 @@ def run_with_api(args: argparse.Namespace, run_id: str, interrupt: Any, free_por
         if run["state"] == "failed":
             print(f"the run failed: {run.get('error') or run}", file=sys.stderr)
             code = code or 1
-    except (ApiError, httpx.HTTPError) as error:
+    except (ApiError, ValueError, httpx.HTTPError) as error:
         print(f"steady-local --api: {error}", file=sys.stderr)
         code = 1
     finally:

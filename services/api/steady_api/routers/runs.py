@@ -17,6 +17,7 @@ from .. import lifecycle, models
 from ..deps import DbDep, PrincipalDep, Services, ServicesDep, StaffDep, readable_run
 from ..models import utcnow
 from ..schemas import ActionRequest, Page, RunOut, responses
+from ..security import Principal
 from ..spec import RunSpec
 
 log = logging.getLogger(__name__)
@@ -232,11 +233,7 @@ def pause_run(
     run_id: str, services: ServicesDep, db: DbDep, principal: StaffDep, body: ActionBody = None
 ) -> RunOut:
     """running -> paused: actors hold a safe action and wait; the learner keeps its state."""
-    readable_run(principal, db, run_id, robot_allowed=False)
-    previous, state = lifecycle.apply(db, run_id, "pause")
-    _command(services, run_id, "pause", body.reason if body else "")
-    _publish_state(services, run_id, previous, state)
-    return one_run_out(db, run_id)
+    return _transition_and_command(run_id, "pause", services, db, principal, body)
 
 
 @router.post("/{run_id}/resume", response_model=RunOut, responses={**ERRORS, **CONFLICT})
@@ -244,9 +241,21 @@ def resume_run(
     run_id: str, services: ServicesDep, db: DbDep, principal: StaffDep, body: ActionBody = None
 ) -> RunOut:
     """paused -> running."""
+    return _transition_and_command(run_id, "resume", services, db, principal, body)
+
+
+def _transition_and_command(
+    run_id: str,
+    action: str,
+    services: Services,
+    db: Session,
+    principal: Principal,
+    body: ActionRequest | None,
+) -> RunOut:
+    """A state change whose command carries the same name (pause, resume): change, command, announce."""
     readable_run(principal, db, run_id, robot_allowed=False)
-    previous, state = lifecycle.apply(db, run_id, "resume")
-    _command(services, run_id, "resume", body.reason if body else "")
+    previous, state = lifecycle.apply(db, run_id, action)
+    _command(services, run_id, action, body.reason if body else "")
     _publish_state(services, run_id, previous, state)
     return one_run_out(db, run_id)
 
