@@ -18,7 +18,7 @@ $(STAMP): $(SOURCES)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet $(PACKAGES) -r requirements-dev.txt
-	# RL Zoo's own hyperparams/sac.yml for tests/shared/test_hyperparams.py (data only: --no-deps)
+	# RL Zoo's own hyperparams/sac.yml for tests/shared/params/test_hyperparams.py (data only: --no-deps)
 	$(BIN)/python -m pip install --quiet --no-deps rl_zoo3==2.9.2
 	touch $(STAMP)
 

@@ -215,8 +215,8 @@ class RunWatcher:
     """
 
     def __init__(self, run_id: str, port: int) -> None:
-        from steady_shared.keys import Keys
-        from steady_shared.session import ZenohSettings, open_session
+        from steady_shared.protocol.keys import Keys
+        from steady_shared.zenoh.session import ZenohSettings, open_session
 
         self.keys = Keys(run_id)
         self.status: list[tuple[float, Any]] = []
@@ -229,8 +229,8 @@ class RunWatcher:
         ]
 
     def _on_status(self, sample: Any) -> None:
-        from steady_shared.codec import decode
-        from steady_shared.messages import LearnerStatus
+        from steady_shared.protocol.codec import decode
+        from steady_shared.protocol.messages import LearnerStatus
 
         now = time.perf_counter()
         try:
@@ -241,8 +241,8 @@ class RunWatcher:
             self.status.append((now, status))
 
     def _on_episode(self, sample: Any) -> None:
-        from steady_shared.codec import decode
-        from steady_shared.messages import EpisodeReport
+        from steady_shared.protocol.codec import decode
+        from steady_shared.protocol.messages import EpisodeReport
 
         now = time.perf_counter()
         try:

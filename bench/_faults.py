@@ -93,8 +93,8 @@ class WireCount:
     """Distinct transition batches seen through the router, per actor id."""
 
     def __init__(self, run_id: str, router: str, config_file: Path | None) -> None:
-        from steady_shared.keys import Keys
-        from steady_shared.session import ZenohSettings, open_session
+        from steady_shared.protocol.keys import Keys
+        from steady_shared.zenoh.session import ZenohSettings, open_session
 
         self.keys = Keys(run_id)
         self._lock = threading.Lock()
@@ -117,8 +117,8 @@ class WireCount:
         self._sub = self.session.declare_subscriber(self.keys.transitions_any(), self._on_batch)
 
     def _on_batch(self, sample: Any) -> None:
-        from steady_shared.codec import decode
-        from steady_shared.messages import TransitionBatch
+        from steady_shared.protocol.codec import decode
+        from steady_shared.protocol.messages import TransitionBatch
 
         now = time.monotonic()
         try:
@@ -237,7 +237,7 @@ class Topology:
         return base if count == 0 else f"{base}-{count}"
 
     def start_router(self) -> Proc:
-        argv = ["-m", "steady_shared.router", "--listen", self.router_endpoint]
+        argv = ["-m", "steady_shared.zenoh.router", "--listen", self.router_endpoint]
         if self.config:
             argv += ["--config", str(self.config)]
         self.router = spawn(self._name("router"), argv, self.logs, nice=self.shape.nice)

@@ -1,7 +1,7 @@
 """RL Zoo hyperparameters for the plain-SB3 baselines, read from the same file steady-learner reads.
 
 The conversion from a Zoo entry to `stable_baselines3.SAC` keyword arguments is written here on
-purpose rather than borrowed from `steady_learner.params`: a baseline that shared the learner's
+purpose rather than borrowed from `steady_learner.common.params`: a baseline that shared the learner's
 parsing would also share its bugs. It does what the RL Zoo does for the keys the benchmarks use:
 `policy` and `n_timesteps` are not SAC arguments, `train_freq: [n, unit]` becomes a tuple, and a
 `policy_kwargs` string such as `"dict(log_std_init=-3, net_arch=[400, 300])"` becomes a dict (parsed

@@ -25,9 +25,9 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3 import SAC
-from steady_learner.export import action_bounds, export_actor
-from steady_shared.gsde import NoiseSchedule
-from steady_shared.policy import SACActorPolicy
+from steady_learner.sac.export import action_bounds, export_actor
+from steady_shared.exploration.gsde import NoiseSchedule
+from steady_shared.policies.sac_actor import SACActorPolicy
 
 
 class _BoxEnv(gym.Env[np.ndarray, np.ndarray]):

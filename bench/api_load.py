@@ -18,8 +18,9 @@ divided by the requests answered), a figure that holds whatever else the machine
 
 Part 2, recording rate. A second api (external executor: no learner process) gets a started run with
 two registered workers. This process publishes synthetic `EpisodeReport` messages (encoded with
-`steady_shared.codec.encode`, keys from `steady_shared.keys.Keys`, `CongestionControl.BLOCK`) at
-increasing paced rates, `--step-s` seconds per rate, then `LearnerStatus` messages carrying the metric
+`steady_shared.protocol.codec.encode`, keys from `steady_shared.protocol.keys.Keys`,
+`CongestionControl.BLOCK`) at increasing paced rates, `--step-s` seconds per rate, then `LearnerStatus`
+messages carrying the metric
 and counter names the real learner of part 1 reported. After each step it waits until the database
 stops growing and the api's recorder queue is empty, then counts what reached the database
 (read-only SQLite queries on the api's file: `episodes` rows, distinct `metric_points` steps) next to
@@ -510,10 +511,10 @@ def part_ingest(
     args: argparse.Namespace, out: Path, status_names: dict[str, list[str]] | None
 ) -> dict[str, Any]:
     import zenoh
-    from steady_shared.codec import encode
-    from steady_shared.keys import Keys
-    from steady_shared.messages import EpisodeReport, LearnerStatus
-    from steady_shared.session import ZenohSettings, open_session
+    from steady_shared.protocol.codec import encode
+    from steady_shared.protocol.keys import Keys
+    from steady_shared.protocol.messages import EpisodeReport, LearnerStatus
+    from steady_shared.zenoh.session import ZenohSettings, open_session
 
     api = start_api(out, "api-ingest", "external")
     session = None

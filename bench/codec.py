@@ -7,7 +7,7 @@ actor for HalfCheetah (latent 26->400->300, mu 300->6, log_std [300, 6]; 537 KB)
 For each message and each codec, encode and decode are timed with ``timeit`` (best of ``--repeat``
 runs of ``--number`` calls, µs per call):
 
-- ``steady``: ``steady_shared.codec.encode`` / ``decode(..., expect=cls)``, everything the protocol
+- ``steady``: ``steady_shared.protocol.codec.encode`` / ``decode(..., expect=cls)``, everything the protocol
   checks included (ids, ranges, dtypes, shapes, finiteness, batch consistency).
 - ``msgspec``: the same wire map declared as ``msgspec.Struct`` types (tag ``"type"``, forbid unknown
   fields, ranges as ``Meta`` constraints) decoded with ``msgspec.msgpack.Decoder``, plus the checks
@@ -31,8 +31,8 @@ from collections.abc import Callable
 from typing import Annotated, Any
 
 import numpy as np
-from steady_shared.codec import decode, encode
-from steady_shared.messages import Message, PolicyWeights, TransitionBatch
+from steady_shared.protocol.codec import decode, encode
+from steady_shared.protocol.messages import Message, PolicyWeights, TransitionBatch
 
 try:
     import msgspec

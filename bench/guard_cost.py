@@ -1,4 +1,4 @@
-"""What the learner's training fail-safe costs (steady_learner.guard): one snapshot (taken after each
+"""What the learner's training fail-safe costs (steady_learner.sac.guard): one snapshot (taken after each
 weights publish), the finiteness check (after each train() chunk) and a restore, next to the train()
 chunk itself, for the paper's network (net_arch [400, 300]) and the demo's ([64, 64]).
 
@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import torch
 from stable_baselines3.common.logger import configure
-from steady_learner.guard import TrainingGuard
-from steady_learner.model import build_sac
-from steady_learner.params import SACParams
-from steady_shared.exploration import Exploration
-from steady_shared.messages import BoxSpace
+from steady_learner.common.params import SACParams
+from steady_learner.sac.guard import TrainingGuard
+from steady_learner.sac.model import build_sac
+from steady_shared.exploration.strategies import Exploration
+from steady_shared.protocol.messages import BoxSpace
 
 
 def median_ms(action: Callable[[], object], repeats: int) -> float:

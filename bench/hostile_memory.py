@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 import zenoh
 from _common import endpoint, free_port, learner_argv, spawn
-from steady_shared.codec import decode, encode
-from steady_shared.keys import Keys
-from steady_shared.messages import ActorHello, BoxSpace, HelloReply, LearnerStatus, TransitionBatch
-from steady_shared.session import ZenohSettings, open_session
+from steady_shared.protocol.codec import decode, encode
+from steady_shared.protocol.keys import Keys
+from steady_shared.protocol.messages import ActorHello, BoxSpace, HelloReply, LearnerStatus, TransitionBatch
+from steady_shared.zenoh.session import ZenohSettings, open_session
 
 RUN = "hostile"
 KEYS = Keys(RUN)

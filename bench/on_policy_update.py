@@ -29,12 +29,12 @@ from typing import Any
 
 import numpy as np
 import torch
-from steady_learner.on_policy import OnPolicyAlgorithm
-from steady_learner.params import A2CParams, PPOParams, load_params_for
+from steady_learner.common.params import A2CParams, PPOParams, load_params_for
+from steady_learner.on_policy.algorithm import OnPolicyAlgorithm
 from steady_learner.settings import LearnerSettings
-from steady_shared.exploration import Exploration
-from steady_shared.messages import BoxSpace, TransitionBatch
-from steady_shared.session import ZenohSettings
+from steady_shared.exploration.strategies import Exploration
+from steady_shared.protocol.messages import BoxSpace, TransitionBatch
+from steady_shared.zenoh.session import ZenohSettings
 
 ROOT = Path(__file__).resolve().parent.parent
 OBS = BoxSpace.of(np.array([-1.0, -1.0, -8.0]), np.array([1.0, 1.0, 8.0]))

@@ -39,9 +39,9 @@ def _secure(folder: Path | None, role: str) -> str | None:
 def transport_once(secrets: Path | None, args: argparse.Namespace) -> dict[str, float]:
     """msgs/s and MB/s robot -> learner for small batches, and weights learner -> robot, one arm."""
     import zenoh
-    from steady_shared.keys import Keys
-    from steady_shared.security import parse_user_lines
-    from steady_shared.session import ZenohSettings, open_session
+    from steady_shared.protocol.keys import Keys
+    from steady_shared.zenoh.security import parse_user_lines
+    from steady_shared.zenoh.session import ZenohSettings, open_session
 
     keys = Keys("bench")
     ep = (f"tcp/127.0.0.1:{free_port()}",)
@@ -121,7 +121,7 @@ def training_once(secrets: Path | None, args: argparse.Namespace, work: Path, in
     arm = "off" if secrets is None else "on"
     router = spawn(
         f"router-{arm}",
-        ["-m", "steady_shared.router", "--listen", f"tcp/127.0.0.1:{port}"],
+        ["-m", "steady_shared.zenoh.router", "--listen", f"tcp/127.0.0.1:{port}"],
         logs,
         nice=args.nice,
         env_extra={} if secrets is None else {"STEADY_ZENOH_SECURITY": str(secrets / "router")},
@@ -129,7 +129,7 @@ def training_once(secrets: Path | None, args: argparse.Namespace, work: Path, in
     learner_env: dict[str, str] = {}
     actor_env: dict[str, str] = {}
     if secrets is not None:
-        from steady_shared.security import parse_user_lines
+        from steady_shared.zenoh.security import parse_user_lines
 
         learner_env = {"STEADY_ZENOH_SECURITY": str(secrets / "learner")}
         actor_env = {
@@ -185,7 +185,7 @@ def main() -> int:
     parser.add_argument("--skip-training", action="store_true")
     parser.add_argument("--nice", type=int, default=10)
     args = parser.parse_args()
-    from steady_shared.certs import generate
+    from steady_shared.zenoh.certs import generate
 
     with tempfile.TemporaryDirectory(prefix="steady-security-") as scratch:
         work = Path(scratch)

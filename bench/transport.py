@@ -6,8 +6,8 @@ the budget so it only ingests) receives from `--senders` bench-only sender proce
 what an actor's network side does, minus the control loop: the same hello (a Zenoh get on
 `Keys.hello()` with an `ActorHello`, waiting for the learner's liveliness token first), the same
 publisher (`Keys.transitions(actor)`, `CongestionControl.BLOCK`), and for every batch a fresh
-`TransitionBatch` of `--batch-size` (64, the actor's default) encoded with `steady_shared.codec.encode`
-and put, as fast as the put returns. Figures:
+`TransitionBatch` of `--batch-size` (64, the actor's default) encoded with
+`steady_shared.protocol.codec.encode` and put, as fast as the put returns. Figures:
   - sent: transitions put / time from the first to the last put, per sender and summed;
   - received: slope of the learner's `transport/transitions` counter, read from its 1 Hz
     LearnerStatus messages between 10 % and 90 % of the total; and end to end, total / (time the
@@ -60,7 +60,7 @@ OBS_DIM, ACT_DIM = 26, 6
 
 
 def _hello(run_id: str, actor_id: str) -> Any:
-    from steady_shared.messages import ActorHello, BoxSpace
+    from steady_shared.protocol.messages import ActorHello, BoxSpace
 
     return ActorHello(
         run_id=run_id,
@@ -80,10 +80,10 @@ def worker_sender(args: argparse.Namespace) -> None:
     import threading
 
     import zenoh
-    from steady_shared.codec import decode, encode
-    from steady_shared.keys import Keys
-    from steady_shared.messages import HelloReply, TransitionBatch
-    from steady_shared.session import ZenohSettings, open_session
+    from steady_shared.protocol.codec import decode, encode
+    from steady_shared.protocol.keys import Keys
+    from steady_shared.protocol.messages import HelloReply, TransitionBatch
+    from steady_shared.zenoh.session import ZenohSettings, open_session
 
     zenoh.init_log_from_env_or("error")  # Zenoh's own "Closing transport!" lands in this log
     keys = Keys(args.run_id)
@@ -170,8 +170,8 @@ def worker_sender(args: argparse.Namespace) -> None:
 
 def worker_receiver(args: argparse.Namespace) -> None:
     """Run the actor's ActorLink and record when each weights version is decoded and built."""
-    from steady_actor.link import ActorLink
-    from steady_shared.session import ZenohSettings, open_session
+    from steady_actor.transport.link import ActorLink
+    from steady_shared.zenoh.session import ZenohSettings, open_session
 
     session = open_session(ZenohSettings(listen=(endpoint(args.port),)))
     link = ActorLink(
@@ -204,8 +204,8 @@ def worker_publisher(args: argparse.Namespace) -> None:
     from _zoo import spaces_env
     from stable_baselines3 import SAC
     from steady_learner.publish import WeightsPublisher
-    from steady_shared.keys import Keys
-    from steady_shared.session import ZenohSettings, open_session
+    from steady_shared.protocol.keys import Keys
+    from steady_shared.zenoh.session import ZenohSettings, open_session
 
     torch.set_num_threads(1)
     model = SAC(
@@ -239,9 +239,9 @@ def worker_publisher(args: argparse.Namespace) -> None:
 
 def _publish_parts(model: Any, run_id: str, rounds: int = 100) -> dict[str, float]:
     """Median ms of the two steps of `publish()` before its put, timed apart in the same process."""
-    from steady_learner.export import export_actor
-    from steady_shared.codec import encode
-    from steady_shared.messages import PolicyWeights
+    from steady_learner.sac.export import export_actor
+    from steady_shared.protocol.codec import encode
+    from steady_shared.protocol.messages import PolicyWeights
 
     export, pack = [], []
     for version in range(rounds):

@@ -10,7 +10,7 @@ if [ -s /secrets/ca/ca.pem ]; then
 fi
 out="$(mktemp -d)"
 trap 'rm -rf "$out"' EXIT
-python3 -m steady_shared.certs "$out/s" --robots "${STEADY_ROBOTS:-8}" --evaluators 1 \
+python3 -m steady_shared.zenoh.certs "$out/s" --robots "${STEADY_ROBOTS:-8}" --evaluators 1 \
     --router-name router --router-name localhost --router-name 127.0.0.1
 for role in router api learner robot ca; do  # ca last: its presence means "done"
     cp -R "$out/s/$role/." "/secrets/$role/"

@@ -20,8 +20,8 @@ from steady_actor.main import build_parser as actor_parser
 from steady_learner.main import build_algorithm
 from steady_learner.settings import build_parser as learner_parser
 from steady_learner.settings import settings_from_args
-from steady_shared.codec import encode
-from steady_shared.messages import LearnerStatus
+from steady_shared.protocol.codec import encode
+from steady_shared.protocol.messages import LearnerStatus
 
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ["configs/compose-run.json", "configs/compose-test-run.json"]

@@ -6,9 +6,10 @@ import tracemalloc
 import gymnasium as gym
 import numpy as np
 import pytest
-from steady_actor.envs import EnvSpecError, make_env
-from steady_actor.loop import LoopSettings
-from steady_actor.timing import RateKeeper, TickStats
+from steady_actor.control.sac_loop import LoopSettings
+from steady_actor.control.timing import RateKeeper, TickStats
+from steady_actor.envs.build import make_env
+from steady_actor.envs.errors import EnvSpecError
 
 
 class DiscreteRobot(gym.Env[np.ndarray, int]):

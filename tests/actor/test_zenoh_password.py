@@ -6,7 +6,7 @@ import os
 
 import pytest
 from steady_actor.register import RegistrationError, adopt_zenoh_password
-from steady_shared.session import PASSWORD_ENV
+from steady_shared.zenoh.session import PASSWORD_ENV
 
 
 def test_the_assignments_password_becomes_this_processes_zenoh_password(

@@ -273,8 +273,8 @@ class ZenohPeer:
 
     def __init__(self, api: ApiServer, run_id: str) -> None:
         import zenoh
-        from steady_shared.keys import Keys
-        from steady_shared.session import ZenohSettings, open_session
+        from steady_shared.protocol.keys import Keys
+        from steady_shared.zenoh.session import ZenohSettings, open_session
 
         self.run_id = run_id
         self.keys = Keys(run_id)
@@ -287,18 +287,18 @@ class ZenohPeer:
         self._status_seq = 0
 
     def _on_command(self, sample: Any) -> None:
-        from steady_shared.codec import decode
-        from steady_shared.messages import Command
+        from steady_shared.protocol.codec import decode
+        from steady_shared.protocol.messages import Command
 
         self.commands.append((time.monotonic(), decode(sample.payload.to_bytes(), expect=Command)))
 
     def put(self, key: str, message: Any) -> None:
-        from steady_shared.codec import encode
+        from steady_shared.protocol.codec import encode
 
         self.session.put(key, encode(message), congestion_control=self._zenoh.CongestionControl.BLOCK)
 
     def episode(self, actor_id: str, **fields: Any) -> None:
-        from steady_shared.messages import EpisodeReport
+        from steady_shared.protocol.messages import EpisodeReport
 
         seq = self._seq.get(actor_id, 0)
         self._seq[actor_id] = seq + 1
@@ -321,7 +321,7 @@ class ZenohPeer:
         self.put(self.keys.episodes(actor_id), EpisodeReport(**values))
 
     def status(self, num_timesteps: int, **fields: Any) -> None:
-        from steady_shared.messages import LearnerStatus
+        from steady_shared.protocol.messages import LearnerStatus
 
         values: dict[str, Any] = {
             "run_id": self.run_id,
@@ -342,8 +342,8 @@ class ZenohPeer:
         self, version: int, log_std: Any, *, obs_dim: int = 3, net_arch: tuple[int, ...] = (16, 16)
     ) -> None:
         import numpy as np
-        from steady_shared.messages import PolicyWeights
-        from steady_shared.policy import PolicyConfig
+        from steady_shared.policies.sac_actor import PolicyConfig
+        from steady_shared.protocol.messages import PolicyWeights
 
         rng = np.random.default_rng(version)
         arrays: dict[str, Any] = {}

@@ -102,10 +102,10 @@ def _open_with_token(driver: Any, api: ApiServer, token: str) -> None:
 
 def _publish_episodes(api: ApiServer, run_id: str, actor_id: str) -> None:
     """Training and evaluation EpisodeReports over Zenoh, as an actor would put them."""
-    from steady_shared.codec import encode
-    from steady_shared.keys import Keys
-    from steady_shared.messages import EpisodeReport
-    from steady_shared.session import ZenohSettings, open_session
+    from steady_shared.protocol.codec import encode
+    from steady_shared.protocol.keys import Keys
+    from steady_shared.protocol.messages import EpisodeReport
+    from steady_shared.zenoh.session import ZenohSettings, open_session
 
     keys = Keys(run_id)
     session = open_session(ZenohSettings(connect=(api.zenoh_endpoint,), listen=("tcp/127.0.0.1:0",)))

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from stable_baselines3 import PPO
 from steady_api.noise import NoiseUnavailable, noise_shape, policy_std
-from steady_learner.export_actor_critic import export_actor_critic
-from steady_shared.actor_critic import ActorCriticPolicy
-from steady_shared.messages import PolicyWeights
-from steady_shared.normalization import ObsNormalizer, to_weights
+from steady_learner.on_policy.export import export_actor_critic
+from steady_shared.policies.actor_critic import ActorCriticPolicy
+from steady_shared.policies.obs_normalization import ObsNormalizer, to_weights
+from steady_shared.protocol.messages import PolicyWeights
 
 from .conftest import ApiServer, ZenohPeer, make_run, wait_until
 

@@ -15,11 +15,11 @@ from steady_api.executor import learner_argv
 from steady_api.routers.workers import actor_argv, run_slot_seed, slot_seed
 from steady_api.settings import ApiSettings
 from steady_api.spec import PPOHyperparams, RunSpec
+from steady_learner.common.params import load_params_for
 from steady_learner.main import build_algorithm
-from steady_learner.params import load_params_for
 from steady_learner.settings import build_parser, settings_from_args
-from steady_shared.on_policy_params import A2CParams, PPOParams
-from steady_shared.zoo_file import load_entry
+from steady_shared.params.on_policy import A2CParams, PPOParams
+from steady_shared.params.zoo_file import load_entry
 
 
 def zoo_entry(algo: str, env_id: str) -> dict[str, Any]:

@@ -19,9 +19,9 @@ from steady_api.events import EventHub
 from steady_api.recorder import Recorder
 from steady_api.settings import ApiSettings
 from steady_api.telemetry import Telemetry
-from steady_shared.codec import encode
-from steady_shared.keys import Keys
-from steady_shared.messages import EpisodeReport, LearnerStatus
+from steady_shared.protocol.codec import encode
+from steady_shared.protocol.keys import Keys
+from steady_shared.protocol.messages import EpisodeReport, LearnerStatus
 
 
 def report(actor_id: str, seq: int, run_id: str = "r") -> bytes:

@@ -10,7 +10,7 @@ import httpx
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from steady_shared import hyperparams
+from steady_shared.params import sac as hyperparams
 
 from .conftest import ApiServer, make_run
 

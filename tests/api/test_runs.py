@@ -107,7 +107,7 @@ def test_zoo_style_hyperparameters_are_accepted_and_stored_typed(admin: httpx.Cl
         "policy_kwargs": "dict(log_std_init=-3, net_arch=[400, 300], activation_fn=nn.ReLU)",
     }
     run = make_run(admin, hyperparams=hyper, exploration={"name": "gsde", "params": {"sample_freq": 8}})
-    # stored with their types (steady_shared.hyperparams): the Zoo's policy_kwargs string as its mapping
+    # stored with their types (steady_shared.params.sac): the Zoo's policy_kwargs string as its mapping
     typed = {
         **hyper,
         "policy_kwargs": {"log_std_init": -3.0, "net_arch": [400, 300], "activation_fn": "nn.ReLU"},

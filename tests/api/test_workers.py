@@ -15,7 +15,7 @@ import pytest
 from steady_actor.main import build_parser as actor_parser
 from steady_actor.register import RegistrationError, assignment_args
 from steady_api.routers.workers import env_seed, slot_seed
-from steady_shared.gsde import GSDENoise
+from steady_shared.exploration.gsde import GSDENoise
 
 from .conftest import ApiServer, ZenohPeer, make_run, make_token, wait_until
 

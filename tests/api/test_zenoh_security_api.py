@@ -17,8 +17,8 @@ import pytest
 from pydantic import ValidationError
 from steady_api.settings import ApiSettings
 from steady_launcher.main import free_port
-from steady_shared.certs import generate
-from steady_shared.security import parse_user_lines
+from steady_shared.zenoh.certs import generate
+from steady_shared.zenoh.security import parse_user_lines
 
 from .conftest import ApiServer, make_token, start_api, wait_until
 
@@ -60,7 +60,7 @@ def secrets(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def api(tmp_path_factory: pytest.TempPathFactory, secrets: Path) -> Iterator[ApiServer]:
     root = tmp_path_factory.mktemp("secured-api")
     router = _start(
-        "steady_shared.router",
+        "steady_shared.zenoh.router",
         ["--listen", ROUTER],
         root / "router.log",
         {"STEADY_ZENOH_SECURITY": str(secrets / "router")},

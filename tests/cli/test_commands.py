@@ -15,8 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from steady_cli.download_bar import ProgressBar
 from steady_cli.main import EXIT_OK, EXIT_REFUSED, EXIT_UNREACHABLE, EXIT_USAGE, main
-from steady_cli.progress import ProgressBar
 
 from .conftest import ApiServer
 
@@ -200,10 +200,10 @@ def test_auth_errors_and_an_unreachable_api(steady: Steady, api: ApiServer) -> N
 def _publish_episodes(api: ApiServer, run_id: str, actor_id: str, noise_seed: int) -> None:
     """Four EpisodeReports (three training, one evaluation) over Zenoh to the api's bridge, as the
     actor holding the slot would send them (its noise seed, 5 resamples so far)."""
-    from steady_shared.codec import encode
-    from steady_shared.keys import Keys
-    from steady_shared.messages import EpisodeReport
-    from steady_shared.session import ZenohSettings, open_session
+    from steady_shared.protocol.codec import encode
+    from steady_shared.protocol.keys import Keys
+    from steady_shared.protocol.messages import EpisodeReport
+    from steady_shared.zenoh.session import ZenohSettings, open_session
 
     keys = Keys(run_id)
     session = open_session(ZenohSettings(connect=(api.zenoh_endpoint,), listen=("tcp/127.0.0.1:0",)))

@@ -25,8 +25,8 @@ def _run(api: ApiServer, capsys: pytest.CaptureFixture[str]) -> Callable[..., tu
 
 
 def _publish(api: ApiServer, run_id: str, messages: list[tuple[str, Any]]) -> None:
-    from steady_shared.codec import encode
-    from steady_shared.session import ZenohSettings, open_session
+    from steady_shared.protocol.codec import encode
+    from steady_shared.zenoh.session import ZenohSettings, open_session
 
     session = open_session(ZenohSettings(connect=(api.zenoh_endpoint,), listen=("tcp/127.0.0.1:0",)))
     try:
@@ -71,8 +71,8 @@ def test_update_lines_name_only_what_the_learner_reports() -> None:
 
 
 def test_a_ppo_run_from_flags_workers_and_update(api: ApiServer, capsys: pytest.CaptureFixture[str]) -> None:
-    from steady_shared.keys import Keys
-    from steady_shared.messages import EpisodeReport, LearnerStatus
+    from steady_shared.protocol.keys import Keys
+    from steady_shared.protocol.messages import EpisodeReport, LearnerStatus
 
     steady = _run(api, capsys)
     code, out, err = steady(

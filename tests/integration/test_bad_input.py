@@ -10,10 +10,10 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-from steady_shared.codec import decode, encode
-from steady_shared.keys import Keys
-from steady_shared.messages import ActorHello, BoxSpace, HelloReply, LearnerStatus, TransitionBatch
-from steady_shared.session import ZenohSettings, open_session
+from steady_shared.protocol.codec import decode, encode
+from steady_shared.protocol.keys import Keys
+from steady_shared.protocol.messages import ActorHello, BoxSpace, HelloReply, LearnerStatus, TransitionBatch
+from steady_shared.zenoh.session import ZenohSettings, open_session
 
 from .conftest import Processes, endpoint, read_json, wait_exit, wait_until
 

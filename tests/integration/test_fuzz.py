@@ -15,8 +15,8 @@ from typing import Any
 import msgpack
 import numpy as np
 import zenoh
-from steady_shared.codec import decode, encode
-from steady_shared.messages import Command, EpisodeReport, HelloReply, TransitionBatch
+from steady_shared.protocol.codec import decode, encode
+from steady_shared.protocol.messages import Command, EpisodeReport, HelloReply, TransitionBatch
 
 from .conftest import Processes, read_json, wait_exit, wait_until
 from .test_bad_input import (

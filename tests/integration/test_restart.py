@@ -8,9 +8,9 @@ from dataclasses import replace
 from pathlib import Path
 
 import zenoh
-from steady_shared.codec import decode, encode
-from steady_shared.messages import ActorHello, BatchAck, TransitionBatch
-from steady_shared.session import ZenohSettings, open_session
+from steady_shared.protocol.codec import decode, encode
+from steady_shared.protocol.messages import ActorHello, BatchAck, TransitionBatch
+from steady_shared.zenoh.session import ZenohSettings, open_session
 
 from .conftest import Processes, endpoint, read_json, wait_exit, wait_until
 from .test_bad_input import KEYS, StatusWatch, _ask_hello, _batch, _hello

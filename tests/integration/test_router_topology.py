@@ -10,7 +10,7 @@ from .conftest import Processes, endpoint, read_json, wait_exit
 
 def test_training_through_a_router_with_client_sessions(processes: Processes, tmp_path: Path) -> None:
     logs, router_endpoint = tmp_path / "logs", endpoint(processes.port)
-    router = start("router", "steady_shared.router", ["--listen", router_endpoint], logs)
+    router = start("router", "steady_shared.zenoh.router", ["--listen", router_endpoint], logs)
     processes.children.append(router)
     client = ["--zenoh-mode", "client", "--zenoh-connect", router_endpoint]
     run_dir = tmp_path / "run"

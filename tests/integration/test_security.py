@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 from steady_launcher.processes import start
-from steady_shared.certs import generate
-from steady_shared.security import parse_user_lines
+from steady_shared.zenoh.certs import generate
+from steady_shared.zenoh.security import parse_user_lines
 
 from .conftest import Processes, endpoint, read_json, wait_exit
 
@@ -22,7 +22,7 @@ def test_training_runs_with_zenoh_security_on(processes: Processes, tmp_path: Pa
     logs, router_endpoint = tmp_path / "logs", endpoint(processes.port)
     router = start(
         "router",
-        "steady_shared.router",
+        "steady_shared.zenoh.router",
         ["--listen", router_endpoint],
         logs,
         {"STEADY_ZENOH_SECURITY": str(secrets / "router")},

@@ -7,7 +7,7 @@ import csv
 from pathlib import Path
 
 import pytest
-from steady_shared.exploration import STRATEGIES
+from steady_shared.exploration.strategies import STRATEGIES
 
 from .conftest import Processes, read_json, wait_exit
 

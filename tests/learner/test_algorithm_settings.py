@@ -72,7 +72,7 @@ def test_steady_learner_refuses_an_exploration_ppo_cannot_use(
 
 def test_ppo_and_a2c_get_the_on_policy_algorithm_with_the_agreed_sample_freq() -> None:
     from steady_learner.main import build_algorithm
-    from steady_learner.on_policy import OnPolicyAlgorithm
+    from steady_learner.on_policy.algorithm import OnPolicyAlgorithm
 
     for algo in ("ppo", "a2c"):
         settings = settings_for("--algo", algo, "-e", "sample_freq=4")

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import pytest
 from steady_learner import checkpoint
-from steady_learner.params import SACParams
-from steady_learner.sac_algorithm import SACAlgorithm
+from steady_learner.common.params import SACParams
+from steady_learner.sac.algorithm import SACAlgorithm
 from steady_learner.service import Learner
 from steady_learner.settings import LearnerSettings
-from steady_shared.exploration import Exploration
-from steady_shared.session import ZenohSettings
+from steady_shared.exploration.strategies import Exploration
+from steady_shared.zenoh.session import ZenohSettings
 
 
 def test_state_round_trips_the_algorithm_and_its_state(tmp_path: Path) -> None:

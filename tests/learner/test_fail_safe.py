@@ -16,13 +16,13 @@ import pytest
 import torch
 from steady_launcher.main import free_port
 from steady_learner import checkpoint
-from steady_learner.params import SACParams
-from steady_learner.sac_algorithm import SACAlgorithm
+from steady_learner.common.params import SACParams
+from steady_learner.sac.algorithm import SACAlgorithm
 from steady_learner.service import Learner, LearnerSummary
 from steady_learner.settings import LearnerSettings
-from steady_shared.exploration import Exploration
-from steady_shared.messages import BoxSpace
-from steady_shared.session import ZenohSettings
+from steady_shared.exploration.strategies import Exploration
+from steady_shared.protocol.messages import BoxSpace
+from steady_shared.zenoh.session import ZenohSettings
 
 
 def wait_for(condition: Callable[[], bool], timeout_s: float, what: str) -> None:

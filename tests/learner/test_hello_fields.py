@@ -6,15 +6,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from steady_learner.ingest import Admission
-from steady_learner.params import SACParams
-from steady_learner.sac_algorithm import SACAlgorithm
+from steady_learner.common.params import SACParams
+from steady_learner.intake.ingest import Admission
+from steady_learner.sac.algorithm import SACAlgorithm
 from steady_learner.service import Learner
 from steady_learner.settings import LearnerSettings
-from steady_shared.codec import encode
-from steady_shared.exploration import Exploration
-from steady_shared.messages import ActorHello, BoxSpace
-from steady_shared.session import ZenohSettings
+from steady_shared.exploration.strategies import Exploration
+from steady_shared.protocol.codec import encode
+from steady_shared.protocol.messages import ActorHello, BoxSpace
+from steady_shared.zenoh.session import ZenohSettings
 
 OBS = BoxSpace.of(np.full(3, -1.0, np.float32), np.full(3, 1.0, np.float32))
 ACT = BoxSpace.of(np.full(1, -2.0, np.float32), np.full(1, 2.0, np.float32))

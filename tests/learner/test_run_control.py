@@ -1,7 +1,7 @@
 """How a run ends (`run_control`): commands, the budget, repeated stop commands, the final evaluation."""
 
 from steady_learner.run_control import STOP_EVERY_S, RunControl
-from steady_shared.messages import Command
+from steady_shared.protocol.messages import Command
 
 
 def control(every: int = 0) -> RunControl:

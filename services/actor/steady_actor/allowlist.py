@@ -162,8 +162,8 @@ def check_assignment(argv: list[str], allow: AllowList) -> None:
                     "--allow-wrapper, STEADY_ACTOR_ALLOW_WRAPPERS or the allow-list file)"
                 )
             continue
-        from .envs import EnvSpecError
-        from .wrappers import parse_wrapper_spec
+        from steady_actor.envs.errors import EnvSpecError
+        from steady_actor.envs.wrappers import parse_wrapper_spec
 
         try:
             parse_wrapper_spec(wrapper)

@@ -13,17 +13,24 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from steady_shared.messages import ON_POLICY_ALGORITHMS, ON_POLICY_VERSION, ROLES, ActorHello, BoxSpace
-from steady_shared.session import add_zenoh_arguments, open_session, zenoh_settings_from_args
+from steady_shared.protocol.messages import (
+    ON_POLICY_ALGORITHMS,
+    ON_POLICY_VERSION,
+    ROLES,
+    ActorHello,
+    BoxSpace,
+)
 from steady_shared.signals import stop_event
+from steady_shared.zenoh.session import add_zenoh_arguments, open_session, zenoh_settings_from_args
 
-from .envs import EnvSpecError, make_env
-from .link import ActorLink, HelloRefused
-from .loop import SWAP_POINTS, ControlLoop, LoopSettings
-from .loop_base import BARRIERS
-from .realtime import RealtimeError, RealtimeSettings
-from .rollout_loop import RolloutLoop
-from .spool_dir import SpoolError
+from steady_actor.control.loop_base import BARRIERS
+from steady_actor.control.realtime import RealtimeError, RealtimeSettings
+from steady_actor.control.rollout_loop import RolloutLoop
+from steady_actor.control.sac_loop import SWAP_POINTS, ControlLoop, LoopSettings
+from steady_actor.envs.build import make_env
+from steady_actor.envs.errors import EnvSpecError
+from steady_actor.transport.link import ActorLink, HelloRefused
+from steady_actor.transport.spool_dir import SpoolError
 
 log = logging.getLogger("steady_actor")
 
@@ -196,8 +203,8 @@ def registration_argv(argv: list[str]) -> list[str]:
     token = _token(known)
     if not token or not known.run_id:
         raise SystemExit("steady-actor: --api-url needs a token (STEADY_TOKEN, --token-file) and --run-id")
-    from .allowlist import AllowList, AssignmentRefused
-    from .register import RegistrationError, assignment_args
+    from steady_actor.allowlist import AllowList, AssignmentRefused
+    from steady_actor.register import RegistrationError, assignment_args
 
     try:
         allow = AllowList.gather(

@@ -17,9 +17,9 @@ import urllib.parse
 import urllib.request
 from typing import Any
 
-from steady_shared.session import PASSWORD_ENV
+from steady_shared.zenoh.session import PASSWORD_ENV
 
-from .allowlist import AllowList, check_assignment
+from steady_actor.allowlist import AllowList, check_assignment
 
 REGISTER_PATH = "/api/v1/runs/{run_id}/workers/register"
 ID_RE = re.compile(r"(?=.{1,64}$)[A-Za-z0-9_.-]*[A-Za-z0-9_-][A-Za-z0-9_.-]*")

@@ -16,9 +16,9 @@ from typing import Any
 
 from fastapi.exceptions import RequestValidationError
 
-from .schemas import SAFE_ID
-from .settings import ApiSettings
-from .spec import RunSpec
+from steady_api.schemas import SAFE_ID
+from steady_api.settings import ApiSettings
+from steady_api.spec import RunSpec
 
 _SAFE_ID = re.compile(SAFE_ID)
 

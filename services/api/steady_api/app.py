@@ -23,21 +23,21 @@ from fastapi.responses import JSONResponse, Response
 from sqlalchemy import func, select, update
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from . import lifecycle, migrate, models
-from .bridge import ZenohBridge
-from .db import make_engine, make_sessionmaker
-from .deps import Services
-from .events import EventHub
-from .executor import make_executor
-from .limits import BodySizeLimit
-from .noise import NoiseReplay
-from .recorder import Recorder
-from .routers import checkpoints, data, events, health, runs, users, workers
-from .settings import ApiSettings
-from .spec import StoredSpecError
-from .streams import StreamSlots
-from .supervisor import Supervisor
-from .telemetry import RequestMetrics, Telemetry
+from steady_api import lifecycle, migrate, models
+from steady_api.bridge import ZenohBridge
+from steady_api.db import make_engine, make_sessionmaker
+from steady_api.deps import Services
+from steady_api.events import EventHub
+from steady_api.executor import make_executor
+from steady_api.limits import BodySizeLimit
+from steady_api.noise import NoiseReplay
+from steady_api.recorder import Recorder
+from steady_api.routers import checkpoints, data, events, health, runs, users, workers
+from steady_api.settings import ApiSettings
+from steady_api.spec import StoredSpecError
+from steady_api.streams import StreamSlots
+from steady_api.supervisor import Supervisor
+from steady_api.telemetry import RequestMetrics, Telemetry
 
 log = logging.getLogger(__name__)
 

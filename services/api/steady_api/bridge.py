@@ -20,13 +20,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import zenoh
-from steady_shared.codec import encode
-from steady_shared.keys import Keys
-from steady_shared.messages import Command
-from steady_shared.session import ZenohSettings, open_session
+from steady_shared.protocol.codec import encode
+from steady_shared.protocol.keys import Keys
+from steady_shared.protocol.messages import Command
+from steady_shared.zenoh.session import ZenohSettings, open_session
 
-from .settings import ApiSettings
-from .telemetry import Telemetry
+from steady_api.settings import ApiSettings
+from steady_api.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
 

@@ -16,7 +16,7 @@ import logging
 import sys
 from typing import Any
 
-from .settings import ApiSettings
+from steady_api.settings import ApiSettings
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -46,7 +46,7 @@ def settings_from_args(args: argparse.Namespace) -> ApiSettings:
 def serve(settings: ApiSettings) -> int:
     import uvicorn
 
-    from .app import create_app
+    from steady_api.app import create_app
 
     app = create_app(settings)
     uvicorn.run(
@@ -61,9 +61,9 @@ def serve(settings: ApiSettings) -> int:
 
 
 def create_admin(settings: ApiSettings, name: str) -> int:
-    from . import migrate, models
-    from .db import make_engine, make_sessionmaker
-    from .security import hash_token, new_token
+    from steady_api import migrate, models
+    from steady_api.auth import hash_token, new_token
+    from steady_api.db import make_engine, make_sessionmaker
 
     migrate.upgrade(settings.database_url)
     engine = make_engine(settings.database_url)
@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         level=settings.log_level.upper(), format="%(asctime)s api %(levelname)s %(name)s %(message)s"
     )
     if args.command == "migrate":
-        from . import migrate
+        from steady_api import migrate
 
         migrate.upgrade(settings.database_url)
         print(f"database {settings.database_url} is at the latest schema")

@@ -12,18 +12,18 @@ from fastapi import Path as PathParam
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session, sessionmaker
 
-from . import models
-from .bridge import ZenohBridge
-from .events import EventHub
-from .executor import ExternalExecutor, LocalExecutor
-from .noise import NoiseReplay
-from .recorder import Recorder
-from .schemas import SAFE_ID
-from .security import Principal, authenticate, require, require_run_access, unauthorized
-from .settings import ApiSettings
-from .streams import StreamSlots
-from .supervisor import Supervisor
-from .telemetry import Telemetry
+from steady_api import models
+from steady_api.auth import Principal, authenticate, require, require_run_access, unauthorized
+from steady_api.bridge import ZenohBridge
+from steady_api.events import EventHub
+from steady_api.executor import ExternalExecutor, LocalExecutor
+from steady_api.noise import NoiseReplay
+from steady_api.recorder import Recorder
+from steady_api.schemas import SAFE_ID
+from steady_api.settings import ApiSettings
+from steady_api.streams import StreamSlots
+from steady_api.supervisor import Supervisor
+from steady_api.telemetry import Telemetry
 
 
 @dataclass

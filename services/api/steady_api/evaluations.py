@@ -15,7 +15,7 @@ from typing import Any
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from . import models
+from steady_api import models
 
 Episode = models.Episode
 

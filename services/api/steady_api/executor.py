@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Protocol
 
-from .settings import ApiSettings
-from .spec import ON_POLICY, ON_POLICY_STRATEGIES, RunSpec
+from steady_api.settings import ApiSettings
+from steady_api.spec import ON_POLICY, ON_POLICY_STRATEGIES, RunSpec
 
 log = logging.getLogger(__name__)
 

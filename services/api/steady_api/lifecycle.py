@@ -19,8 +19,8 @@ from typing import Any
 from sqlalchemy import case, update
 from sqlalchemy.orm import Session
 
-from . import models
-from .models import utcnow
+from steady_api import models
+from steady_api.models import utcnow
 
 STATES = ("created", "running", "paused", "stopping", "finished", "failed")
 ACTIVE = ("running", "paused", "stopping")

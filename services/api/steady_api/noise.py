@@ -1,7 +1,8 @@
 """A worker's current exploration matrix, recomputed by the api from the recorded noise stream.
 
-An actor's gSDE noise (`steady_shared.gsde.GSDENoise`) draws `theta = standard_normal(shape) * sigma`
-from `np.random.default_rng(seed)`, one draw per resample and nothing else from that generator. So
+An actor's gSDE noise (`steady_shared.exploration.gsde.GSDENoise`) draws
+`theta = standard_normal(shape) * sigma` from `np.random.default_rng(seed)`, one draw per resample and
+nothing else from that generator. So
 the k-th matrix's standard-normal part is a function of (seed, k) alone, and the api can recompute it
 from what it recorded (the worker's seed and the resample count of its latest episode report) without
 asking the robot. sigma comes from the `log_std` of the latest published weights, read as the run's
@@ -22,10 +23,10 @@ import threading
 from dataclasses import dataclass
 
 import numpy as np
-from steady_shared.actor_critic import ActorCriticConfig, ActorCriticPolicy
-from steady_shared.gsde import sde_std
-from steady_shared.messages import PolicyWeights
-from steady_shared.normalization import split_normalization
+from steady_shared.exploration.gsde import sde_std
+from steady_shared.policies.actor_critic import ActorCriticConfig, ActorCriticPolicy
+from steady_shared.policies.obs_normalization import split_normalization
+from steady_shared.protocol.messages import PolicyWeights
 
 ON_POLICY = ("ppo", "a2c")
 """Algorithms whose weights are an `ActorCriticPolicy` (the others ship SAC's actor)."""

@@ -1,6 +1,6 @@
 """Writes what the Zenoh bridge received into the database, on one thread, in batches.
 
-Each pass takes up to `BATCH` queued messages, decodes and validates them (`steady_shared.codec`),
+Each pass takes up to `BATCH` queued messages, decodes and validates them (`steady_shared.protocol.codec`),
 writes them in one transaction and then publishes the matching events. Records:
 
 - episode reports: one `episodes` row each, plus the worker's latest steps, episodes, continuity cost
@@ -35,16 +35,16 @@ from typing import Any, ClassVar
 from sqlalchemy import func, insert, select
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
-from steady_shared.codec import ProtocolError, decode
-from steady_shared.keys import Keys
-from steady_shared.messages import EpisodeReport, LearnerStatus, PolicyWeights
+from steady_shared.protocol.codec import ProtocolError, decode
+from steady_shared.protocol.keys import Keys
+from steady_shared.protocol.messages import EpisodeReport, LearnerStatus, PolicyWeights
 from steady_shared.ratelog import RateLimitedLog
 
-from . import models
-from .bridge import Inbound, ZenohBridge
-from .events import EventHub
-from .noise import policy_std
-from .telemetry import Telemetry
+from steady_api import models
+from steady_api.bridge import Inbound, ZenohBridge
+from steady_api.events import EventHub
+from steady_api.noise import policy_std
+from steady_api.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
 

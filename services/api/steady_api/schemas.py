@@ -7,7 +7,7 @@ from typing import Annotated, Any, Generic, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, JsonValue, ValidationInfo, field_validator
 
-from .spec import NO_NUL, RunSpec
+from steady_api.spec import NO_NUL, RunSpec
 
 T = TypeVar("T")
 

@@ -26,7 +26,7 @@ from typing import Any
 from sqlalchemy import ColumnElement, Select, and_, distinct, func, select
 from sqlalchemy.orm import Session
 
-from . import models
+from steady_api import models
 
 Episode = models.Episode
 _EVAL_STEP = func.coalesce(func.nullif(Episode.eval_at_step, 0), Episode.run_step)

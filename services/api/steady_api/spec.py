@@ -1,11 +1,11 @@
 """The run specification accepted by `POST /api/v1/runs`, validated before anything is stored.
 
 Hyperparameters use the RL Zoo's names (`hyperparams/sac.yml`, `ppo.yml`, `a2c.yml`) and are
-checked, without importing torch, by the run's algorithm's declaration (`steady_shared.algorithm_params`:
+checked, without importing torch, by the run's algorithm's declaration (`steady_shared.params.by_algorithm`:
 `SACParams`, `PPOParams`, `A2CParams`), the same the learner and the CLI use. Each key is a field of
 `SACHyperparams` / `PPOHyperparams` / `A2CHyperparams` here only so that a 422 names it
 (`body.hyperparams.tau`) and the OpenAPI schema documents it; its type, range and meaning come from the
-shared module. The exploration strategy is validated by `steady_shared.exploration`, the module the
+shared module. The exploration strategy is validated by `steady_shared.exploration.strategies`, the module the
 learner and actors use.
 
 PPO and A2C: the Zoo's `n_envs` is the run's number of workers. `workers` and `hyperparams.n_envs`
@@ -40,9 +40,9 @@ from pydantic import (
     model_validator,
 )
 from pydantic_core import InitErrorDetails, PydanticCustomError
-from steady_shared.algorithm_params import ALGORITHMS, params_class
-from steady_shared.exploration import STRATEGIES, Exploration, ExplorationError
-from steady_shared.hyperparams import RUN_SPEC_REFUSED, HyperparamError, ZooParams, check_exploration
+from steady_shared.exploration.strategies import STRATEGIES, Exploration, ExplorationError
+from steady_shared.params.by_algorithm import ALGORITHMS, params_class
+from steady_shared.params.sac import RUN_SPEC_REFUSED, HyperparamError, ZooParams, check_exploration
 
 log = logging.getLogger(__name__)
 
@@ -132,7 +132,7 @@ def _hyperparams_model(algorithm: str) -> type[_Hyperparams]:
         name,
         __base__=_Hyperparams,
         __doc__=f"{declaration.ALGORITHM} hyperparameters with the RL Zoo's names; every key optional (the "
-        f"learner's defaults apply). Rules: steady_shared.algorithm_params.",
+        f"learner's defaults apply). Rules: steady_shared.params.by_algorithm.",
         **_hyperparam_fields(declaration),
     )
     return model
@@ -206,7 +206,7 @@ def _refuse(loc: tuple[str, ...], message: str, given: Any) -> None:
 
 
 class ExplorationSpec(_Model):
-    """The exploration strategy (`steady_shared.exploration.STRATEGIES`) and its parameters."""
+    """The exploration strategy (`steady_shared.exploration.strategies.STRATEGIES`) and its parameters."""
 
     name: str = Field(default="gsde", description=f"One of {', '.join(STRATEGIES)}.")
     params: dict[str, int | float | bool | str] = Field(default_factory=dict)

@@ -19,11 +19,11 @@ from pathlib import Path
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from . import lifecycle, models
-from .bridge import ZenohBridge
-from .events import EventHub
-from .executor import ExternalExecutor, LocalExecutor
-from .settings import ApiSettings
+from steady_api import lifecycle, models
+from steady_api.bridge import ZenohBridge
+from steady_api.events import EventHub
+from steady_api.executor import ExternalExecutor, LocalExecutor
+from steady_api.settings import ApiSettings
 
 log = logging.getLogger(__name__)
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fastapi import HTTPException
-from steady_shared.security import ROBOTS_FILE, SecurityError, parse_user_lines
+from steady_shared.zenoh.security import ROBOTS_FILE, SecurityError, parse_user_lines
 
 
 def zenoh_login(security: str | None, actor_id: str) -> tuple[str | None, str | None]:

@@ -3,7 +3,7 @@
 The api URL comes from --api-url or STEADY_API_URL, the bearer token from --token or STEADY_TOKEN; both
 may stand before or after the command. Exit codes: 0 done, 1 the server refused (its reason is printed,
 field by field for validation errors), 2 bad usage, an unreadable spec file or a hyperparameter that
-the shared rules (steady_shared.hyperparams) refuse, 3 the api could not be reached.
+the shared rules (steady_shared.params.sac) refuse, 3 the api could not be reached.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
-from .client import DEFAULT_API_URL, ApiClient, ApiError, ApiUnreachable
-from .progress import ProgressBar
-from .spec import SpecError, build_spec
-from .tables import Column, format_fields, format_table, show, show_bytes, show_time
+from steady_cli.client import DEFAULT_API_URL, ApiClient, ApiError, ApiUnreachable
+from steady_cli.download_bar import ProgressBar
+from steady_cli.spec import SpecError, build_spec
+from steady_cli.tables import Column, format_fields, format_table, show, show_bytes, show_time
 
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_UNREACHABLE = 0, 1, 2, 3
 TRANSITIONS = ("start", "pause", "resume", "stop", "estop")

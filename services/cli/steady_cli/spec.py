@@ -1,7 +1,7 @@
 """A run spec from a YAML or JSON file and/or command-line flags, as the body of ``POST /runs``.
 
 The server validates the whole spec; here the hyperparameters are already checked and typed with the
-rules the api and the learner use for the spec's algorithm (`steady_shared.algorithm_params`: SAC's,
+rules the api and the learner use for the spec's algorithm (`steady_shared.params.by_algorithm`: SAC's,
 PPO's or A2C's), so a bad one is named before anything is sent. Flags override the file's values;
 ``KEY=VALUE`` values are read as JSON when they parse (``3e-4``, ``true``, ``[64, 64]``) and as
 strings otherwise. YAML files are read safely, with ``1e-3``
@@ -14,9 +14,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from steady_shared.algorithm_params import parse_for
-from steady_shared.hyperparams import RUN_SPEC_REFUSED, HyperparamError
-from steady_shared.zoo_file import load_yaml
+from steady_shared.params.by_algorithm import parse_for
+from steady_shared.params.sac import RUN_SPEC_REFUSED, HyperparamError
+from steady_shared.params.zoo_file import load_yaml
 
 
 class SpecError(ValueError):

@@ -17,21 +17,21 @@ import time
 from pathlib import Path
 from typing import Any
 
-from steady_shared.algorithm_params import ALGORITHMS, params_class
-from steady_shared.exploration import STRATEGIES
-from steady_shared.hyperparams import HyperparamError, ZooParams
-from steady_shared.on_policy_params import OnPolicyParams
-from steady_shared.session import ZenohSettings, open_session
+from steady_shared.exploration.strategies import STRATEGIES
+from steady_shared.params.by_algorithm import ALGORITHMS, params_class
+from steady_shared.params.sac import HyperparamError, ZooParams
+from steady_shared.params.zoo_file import load_raw
 from steady_shared.signals import stop_event
-from steady_shared.zoo_file import load_raw
+from steady_shared.zenoh.session import ZenohSettings, open_session
 
-from .processes import Child, start, stop_all, tail
-from .progress import ProgressView
+from steady_launcher.processes import Child, start, stop_all, tail
+from steady_launcher.progress_view import ProgressView
+from steady_launcher.with_api import run_with_api
+from steady_launcher.workers import DEFAULT_ACTORS, worker_count
 
 log = logging.getLogger("steady_launcher")
 
 
-DEFAULT_ACTORS = 2
 """Actors of a SAC run when --actors is not given."""
 
 
@@ -137,16 +137,6 @@ def run_params(args: argparse.Namespace) -> ZooParams:
     return params_class(args.algo).from_zoo(raw)
 
 
-def worker_count(args: argparse.Namespace, params: ZooParams) -> tuple[int, str]:
-    """How many training actors to start, and why: --actors, else (ppo/a2c) the hyperparameters'
-    n_envs, else DEFAULT_ACTORS."""
-    if args.actors is not None:
-        return args.actors, "--actors"
-    if isinstance(params, OnPolicyParams):
-        return params.n_envs, "n_envs of the hyperparameters"
-    return DEFAULT_ACTORS, "the default"
-
-
 def flags(**values: object) -> list[str]:
     """`--name value` pairs for a child's command line (underscores become dashes)."""
     return [part for name, value in values.items() for part in (f"--{name.replace('_', '-')}", str(value))]
@@ -227,8 +217,6 @@ def main(argv: list[str] | None = None) -> int:
     endpoint = f"tcp/127.0.0.1:{args.port or free_port()}"
     interrupt = stop_event()  # before any child starts: none may be orphaned
     if args.api:
-        from .with_api import run_with_api
-
         code, api_run_dir = run_with_api(args, run_id, interrupt, free_port)
         if code in (0, 130):
             print_summary(api_run_dir, code == 130)

@@ -36,12 +36,12 @@ from typing import Any
 import httpx
 from steady_api.executor import LEARNER_MODULE, PID_FILE
 from steady_learner.settings import parse_key_values
-from steady_shared.algorithm_params import params_class, parse_for
-from steady_shared.hyperparams import HyperparamError
-from steady_shared.zoo_file import load_raw
+from steady_shared.params.by_algorithm import params_class, parse_for
+from steady_shared.params.sac import HyperparamError
+from steady_shared.params.zoo_file import load_raw
 
-from .main import worker_count
-from .processes import Child, start, stop_all, tail
+from steady_launcher.processes import Child, start, stop_all, tail
+from steady_launcher.workers import worker_count
 
 FINAL_STATES = ("finished", "failed")
 LEARNER_STOP_S = 30.0

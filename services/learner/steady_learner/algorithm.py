@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
-from steady_shared.messages import ActorHello, BoxSpace, TransitionBatch, refusal_for_algorithm
+from steady_shared.protocol.messages import ActorHello, BoxSpace, TransitionBatch, refusal_for_algorithm
 
 ALGORITHMS = ("sac", "ppo", "a2c")
 

@@ -7,16 +7,23 @@ import sys
 from collections.abc import Mapping
 from typing import Any
 
-from steady_shared.exploration import Exploration
-from steady_shared.hyperparams import check_exploration
+from steady_shared.exploration.strategies import Exploration
+from steady_shared.params.sac import check_exploration
 from steady_shared.signals import on_stop_signals
 
-from .algorithm import Algorithm
-from .on_policy import OnPolicyAlgorithm
-from .params import A2CParams, ParamsError, PPOParams, SACParams, load_given, load_params_for
-from .sac_algorithm import SACAlgorithm
-from .service import Learner
-from .settings import LearnerSettings, build_parser, settings_from_args
+from steady_learner.algorithm import Algorithm
+from steady_learner.common.params import (
+    A2CParams,
+    ParamsError,
+    PPOParams,
+    SACParams,
+    load_given,
+    load_params_for,
+)
+from steady_learner.on_policy.algorithm import OnPolicyAlgorithm
+from steady_learner.sac.algorithm import SACAlgorithm
+from steady_learner.service import Learner
+from steady_learner.settings import LearnerSettings, build_parser, settings_from_args
 
 
 def run_exploration(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 
 import zenoh
-from steady_shared.keys import Keys
+from steady_shared.protocol.keys import Keys
 
 DRAIN_GRACE_S = 0.3
 """After the last actor left, this long for what it sent last to arrive."""

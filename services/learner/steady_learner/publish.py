@@ -7,8 +7,8 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from steady_shared.codec import encode
-from steady_shared.messages import PolicyWeights
+from steady_shared.protocol.codec import encode
+from steady_shared.protocol.messages import PolicyWeights
 
 
 class WeightsPublisher:

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from steady_shared.messages import EpisodeReport
+from steady_shared.protocol.messages import EpisodeReport
 
 EPISODE_COLUMNS = (
     "actor_id",

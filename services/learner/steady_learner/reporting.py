@@ -8,9 +8,9 @@ from collections import deque
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
-from steady_shared.messages import EpisodeReport
+from steady_shared.protocol.messages import EpisodeReport
 
-from .records import EpisodeRecords
+from steady_learner.records import EpisodeRecords
 
 log = logging.getLogger(__name__)
 

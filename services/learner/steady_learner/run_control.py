@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 
-from steady_shared.messages import Command
+from steady_shared.protocol.messages import Command
 
 log = logging.getLogger(__name__)
 

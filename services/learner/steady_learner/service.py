@@ -27,27 +27,27 @@ from pathlib import Path
 import torch
 import zenoh
 from stable_baselines3.common.base_class import BaseAlgorithm
-from steady_shared.codec import INT64_MAX, ProtocolError, decode, encode
-from steady_shared.exploration import Exploration
-from steady_shared.keys import Keys
-from steady_shared.messages import Command, EpisodeReport, HelloReply, LearnerStatus
-from steady_shared.session import open_session
+from steady_shared.exploration.strategies import Exploration
+from steady_shared.protocol.codec import INT64_MAX, ProtocolError, decode, encode
+from steady_shared.protocol.keys import Keys
+from steady_shared.protocol.messages import Command, EpisodeReport, HelloReply, LearnerStatus
+from steady_shared.zenoh.session import open_session
 
-from . import checkpoint
-from .algorithm import Algorithm
-from .bounds import ValueBounds
-from .handover import Handover
-from .inbox import Inbox
-from .ingest import Admission, Ingest
-from .presence import ActorPresence
-from .publish import WeightsPublisher
-from .records import EpisodeRecords
-from .reporting import EpisodeStats
-from .run_control import RunControl
-from .settings import LearnerSettings
-from .spill import Spill
-from .summary import LearnerSummary
-from .wal import WriteAheadLog
+from steady_learner import checkpoint
+from steady_learner.algorithm import Algorithm
+from steady_learner.intake.bounds import ValueBounds
+from steady_learner.intake.handover import Handover
+from steady_learner.intake.inbox import Inbox
+from steady_learner.intake.ingest import Admission, Ingest
+from steady_learner.intake.spill import Spill
+from steady_learner.intake.wal import WriteAheadLog
+from steady_learner.presence import ActorPresence
+from steady_learner.publish import WeightsPublisher
+from steady_learner.records import EpisodeRecords
+from steady_learner.reporting import EpisodeStats
+from steady_learner.run_control import RunControl
+from steady_learner.settings import LearnerSettings
+from steady_learner.summary import LearnerSummary
 
 __all__ = ["Learner", "LearnerSummary"]
 

@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from steady_shared.exploration import STRATEGIES
-from steady_shared.session import ZenohSettings, add_zenoh_arguments, zenoh_settings_from_args
+from steady_shared.exploration.strategies import STRATEGIES
+from steady_shared.zenoh.session import ZenohSettings, add_zenoh_arguments, zenoh_settings_from_args
 
 ALGORITHMS = ("sac", "ppo", "a2c")
 """What a learner trains: SAC off-policy, or PPO / A2C over synchronous rollouts of its workers."""
@@ -92,8 +92,8 @@ class LearnerSettings:
     drain_timeout_s: float = 10.0
     """After the budget, wait this long at most for actors to stop and deliver what they sent."""
     exploration: str | None = None
-    """The run's exploration strategy (steady_shared.exploration); None: gsde if the hyperparameters
-    say use_sde, else gaussian."""
+    """The run's exploration strategy (steady_shared.exploration.strategies); None: gsde if the
+    hyperparameters say use_sde, else gaussian."""
     exploration_params: dict[str, Any] = field(default_factory=dict)
     eval_every_steps: int = 0
     """Deterministic evaluation every this many run steps (0: none), told to actors at hello."""

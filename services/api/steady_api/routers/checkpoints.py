@@ -10,8 +10,8 @@ from pathlib import Path
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse
 
-from ..deps import DbDep, RunId, StaffDep, readable_run
-from ..schemas import CheckpointOut, responses
+from steady_api.deps import DbDep, RunId, StaffDep, readable_run
+from steady_api.schemas import CheckpointOut, responses
 
 router = APIRouter(prefix="/api/v1/runs/{run_id}/checkpoints", tags=["checkpoints"])
 

@@ -7,11 +7,11 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, HTTPException, Query
 from sqlalchemy import func, select
 
-from .. import models, series
-from ..deps import DbDep, RunId, StaffDep, readable_run
-from ..evaluations import evaluation_points
-from ..schemas import EpisodeOut, EvaluationOut, Page, Series, responses
-from ..spec import NO_NUL, RunSpec
+from steady_api import models, series
+from steady_api.deps import DbDep, RunId, StaffDep, readable_run
+from steady_api.evaluations import evaluation_points
+from steady_api.schemas import EpisodeOut, EvaluationOut, Page, Series, responses
+from steady_api.spec import NO_NUL, RunSpec
 
 router = APIRouter(prefix="/api/v1/runs/{run_id}", tags=["data"])
 

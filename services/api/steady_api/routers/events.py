@@ -13,9 +13,9 @@ from fastapi import APIRouter, Header, Request
 from fastapi.responses import StreamingResponse
 from starlette.types import Receive, Scope, Send
 
-from ..deps import RunId, Services, ServicesDep, StaffDep, readable_run
-from ..schemas import Responses, responses
-from ..security import Principal
+from steady_api.auth import Principal
+from steady_api.deps import RunId, Services, ServicesDep, StaffDep, readable_run
+from steady_api.schemas import Responses, responses
 
 router = APIRouter(prefix="/api/v1", tags=["events"])
 

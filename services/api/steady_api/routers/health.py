@@ -7,8 +7,8 @@ from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from sqlalchemy import text
 
-from ..deps import ServicesDep, StaffDep
-from ..schemas import Health, responses
+from steady_api.deps import ServicesDep, StaffDep
+from steady_api.schemas import Health, responses
 
 router = APIRouter(tags=["health"])
 

@@ -15,9 +15,10 @@ from sqlalchemy import case, delete, func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from .. import lifecycle, models
-from ..admission import check_run_spec, run_folder
-from ..deps import (
+from steady_api import lifecycle, models
+from steady_api.admission import check_run_spec, run_folder
+from steady_api.auth import Principal, require, require_run_access
+from steady_api.deps import (
     BearerDep,
     DbDep,
     PrincipalDep,
@@ -28,10 +29,9 @@ from ..deps import (
     principal_of,
     readable_run,
 )
-from ..models import utcnow
-from ..schemas import ActionRequest, Page, RunOut, responses
-from ..security import Principal, require, require_run_access
-from ..spec import NO_NUL, RunSpec
+from steady_api.models import utcnow
+from steady_api.schemas import ActionRequest, Page, RunOut, responses
+from steady_api.spec import NO_NUL, RunSpec
 
 log = logging.getLogger(__name__)
 

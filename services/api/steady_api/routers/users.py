@@ -8,10 +8,10 @@ from fastapi import APIRouter, HTTPException, Path, Response
 from fastapi.exceptions import RequestValidationError
 from sqlalchemy import select
 
-from .. import models
-from ..deps import AdminDep, DbDep, PrincipalDep
-from ..schemas import Me, UserCreate, UserCreated, UserOut, responses
-from ..security import hash_token, new_token
+from steady_api import models
+from steady_api.auth import hash_token, new_token
+from steady_api.deps import AdminDep, DbDep, PrincipalDep
+from steady_api.schemas import Me, UserCreate, UserCreated, UserOut, responses
 
 router = APIRouter(prefix="/api/v1", tags=["users"])
 

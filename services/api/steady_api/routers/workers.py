@@ -18,13 +18,13 @@ from fastapi import APIRouter, Body, HTTPException, Path
 from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
-from steady_shared.codec import ProtocolError, decode
-from steady_shared.messages import PolicyWeights
+from steady_shared.protocol.codec import ProtocolError, decode
+from steady_shared.protocol.messages import PolicyWeights
 
-from .. import lifecycle, models
-from ..deps import DbDep, PrincipalDep, RunId, Services, ServicesDep, readable_run
-from ..noise import NoiseReplay, NoiseUnavailable, noise_shape
-from ..schemas import (
+from steady_api import lifecycle, models
+from steady_api.deps import DbDep, PrincipalDep, RunId, Services, ServicesDep, readable_run
+from steady_api.noise import NoiseReplay, NoiseUnavailable, noise_shape
+from steady_api.schemas import (
     Assignment,
     NoiseOut,
     RegisterRequest,
@@ -33,8 +33,8 @@ from ..schemas import (
     ZenohEndpoints,
     responses,
 )
-from ..spec import RunSpec
-from ..zenoh_login import zenoh_login
+from steady_api.spec import RunSpec
+from steady_api.zenoh_login import zenoh_login
 
 router = APIRouter(prefix="/api/v1/runs/{run_id}/workers", tags=["workers"])
 

@@ -1,0 +1,1 @@
+"""Building the environment a robot (or simulator) runs, with its named wrappers."""

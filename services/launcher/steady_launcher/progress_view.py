@@ -1,0 +1,57 @@
+"""Live progress for the terminal, from what the learner publishes over Zenoh."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import zenoh
+from steady_shared.protocol.codec import ProtocolError, decode
+from steady_shared.protocol.keys import Keys
+from steady_shared.protocol.messages import LearnerStatus
+
+
+class ProgressView:
+    """Subscribes to the learner's status and formats one line of progress."""
+
+    def __init__(self, session: zenoh.Session, run_id: str) -> None:
+        self._lock = threading.Lock()
+        self.status: LearnerStatus | None = None
+        self._history: list[tuple[float, int]] = []
+        self._sub = session.declare_subscriber(Keys(run_id).learner_status(), self._on_status)
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        try:
+            status = decode(sample.payload.to_bytes(), expect=LearnerStatus)
+        except ProtocolError:
+            return
+        with self._lock:
+            self.status = status
+            self._history.append((time.monotonic(), status.num_timesteps))
+            self._history = self._history[-10:]
+
+    def steps_per_s(self) -> float:
+        with self._lock:
+            if len(self._history) < 2:
+                return 0.0
+            (t0, s0), (t1, s1) = self._history[0], self._history[-1]
+        return (s1 - s0) / (t1 - t0) if t1 > t0 else 0.0
+
+    def line(self) -> str:
+        with self._lock:
+            status = self.status
+        if status is None:
+            return "waiting for the learner..."
+        metrics = status.metrics
+        ret = metrics.get("rollout/ep_rew_last10", math.nan)
+        cost = metrics.get("rollout/continuity_cost_last10", math.nan)
+        return (
+            f"steps {status.num_timesteps}/{status.total_timesteps} | episodes {status.episodes} | "
+            f"return (last 10) {ret:.1f} | continuity cost {cost:.2f} | {self.steps_per_s():.0f} steps/s | "
+            f"updates {status.n_updates} | weights v{status.weights_version} | "
+            f"lost {status.counters.get('transport/lost', 0)}"
+        )
+
+    def close(self) -> None:
+        self._sub.undeclare()

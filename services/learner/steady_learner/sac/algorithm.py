@@ -1,0 +1,256 @@
+"""SAC behind the learner's algorithm seam: stored batches go into SB3's replay buffer, `UpdateSchedule`
+says how many gradient steps they owe, `TrainingGuard` runs them in chunks, and weights go out after
+enough updates or seconds (ratio mode) or once an episode's updates are done (episodic mode).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3 import SAC
+from steady_shared.exploration.strategies import Exploration
+from steady_shared.protocol.messages import BoxSpace, TransitionBatch
+
+from steady_learner import checkpoint
+from steady_learner.algorithm import Algorithm
+from steady_learner.common.params import SACParams
+from steady_learner.common.running_normalization import RunningNormalization, from_spec
+from steady_learner.common.sb3_setup import prepare_model
+from steady_learner.sac.episode_steps import EpisodeSteps
+from steady_learner.sac.export import export_actor
+from steady_learner.sac.guard import TrainingGuard
+from steady_learner.sac.model import build_sac, load_sac, model_spaces
+from steady_learner.sac.replay_buffer import extend, scale_actions
+from steady_learner.sac.schedule import UpdateSchedule
+from steady_learner.settings import LearnerSettings
+
+log = logging.getLogger(__name__)
+
+
+class SACAlgorithm(Algorithm):
+    """SB3's SAC trained on transitions streamed by the actors."""
+
+    name = "sac"
+    actions_in_space = True
+
+    def __init__(self, settings: LearnerSettings, params: SACParams, exploration: Exploration) -> None:
+        super().__init__()
+        self.settings = settings
+        self.params = params
+        self.exploration = exploration
+        self.schedule = UpdateSchedule.for_run(params, settings.train_mode, settings.updates_per_step)
+        self._model: SAC | None = None
+        self._normalization: RunningNormalization | None = None
+        """The running statistics of ``normalize`` (None when off)."""
+        self._action_space: BoxSpace | None = None
+        self._num_timesteps = 0
+        self._episode_steps = EpisodeSteps()
+        self._open_steps = 0
+        """Steps received since the last episode end (all actors): owed in episodic mode if the budget
+        cuts the episodes short."""
+        self._train_metrics: dict[str, float] = {}
+        """The latest train/* values SB3 logged (actor_loss, critic_loss, ent_coef, std, ...)."""
+        self._guard: TrainingGuard | None = None
+        self._guarded_version = -2
+        """Weights version when the guard last took its snapshot."""
+        self._published_version = -1
+        self._episode_pending_publish = False
+        self._updates_since_publish = 0
+        self._last_publish = 0.0
+
+    # -- what the run is -------------------------------------------------------------------------
+    @property
+    def model(self) -> SAC | None:
+        return self._model
+
+    @property
+    def total_timesteps(self) -> int:
+        return self.params.n_timesteps
+
+    @property
+    def num_timesteps(self) -> int:
+        return self._num_timesteps
+
+    def hyperparams(self) -> dict[str, Any]:
+        return self.params.to_dict()
+
+    def hello_fields(self) -> dict[str, Any]:
+        return {
+            "learning_starts": self.params.learning_starts,
+            "use_sde_at_warmup": self.params.use_sde_at_warmup and self.exploration.use_sde,
+            "sde_sample_freq": self.exploration.sample_freq,
+            "algorithm": self.name,
+            "rollout_steps": 0,
+        }
+
+    # -- model -----------------------------------------------------------------------------------
+    def build(self, observation_space: BoxSpace, action_space: BoxSpace) -> None:
+        self._model = build_sac(
+            self.params,
+            self.exploration,
+            observation_space,
+            action_space,
+            seed=self.settings.seed,
+            tensorboard_log=None,
+            device=self.settings.device,
+        )
+        self._action_space = action_space
+        self._normalization = from_spec(self.params.normalize, observation_space.shape)
+        if self._normalization is not None:
+            self._normalization.install(self._model)  # SAC.train samples the raw buffer through it
+        prepare_model(self._model, self.params.n_timesteps, self.settings.run_dir)
+        log.info("built SAC for observation %s, action %s", observation_space.shape, action_space.shape)
+
+    def saved_spaces(self, directory: Path) -> tuple[BoxSpace, BoxSpace]:
+        return model_spaces(directory / checkpoint.MODEL)
+
+    def restore(
+        self,
+        directory: Path,
+        observation_space: BoxSpace,
+        action_space: BoxSpace,
+        state: dict[str, Any],
+        num_timesteps: int,
+    ) -> None:
+        model = load_sac(
+            directory / checkpoint.MODEL, observation_space, action_space, device=self.settings.device
+        )
+        checkpoint.restore_buffer(directory, model)
+        self._num_timesteps = num_timesteps
+        model.num_timesteps = num_timesteps
+        self.schedule.owed = float(state.get("owed_updates", 0.0))
+        self._episode_steps.restore(state.get("episode_steps", {}))
+        normalization = from_spec(self.params.normalize, observation_space.shape)
+        if normalization is not None:
+            normalization.load(directory)
+            normalization.install(model)  # SB3 does not save it with the model
+        self._model, self._action_space, self._normalization = model, action_space, normalization
+        prepare_model(model, self.params.n_timesteps, self.settings.run_dir)
+
+    def save(self, directory: Path) -> dict[str, Any]:
+        assert self._model is not None
+        checkpoint.save_model(directory, self._model)
+        checkpoint.save_replay_buffer(directory, self._model)
+        if self._normalization is not None:
+            self._normalization.save(directory)
+        return {"owed_updates": self.schedule.owed, "episode_steps": self._episode_steps.to_dict()}
+
+    # -- data and training -----------------------------------------------------------------------
+    def add(self, batch: TransitionBatch, position: int) -> int:
+        """Put the batch into the replay buffer (cut at the budget: the rest counts
+        `transport/after_budget`) and tell the schedule what steps and episodes it brought."""
+        model, space = self._model, self._action_space
+        assert model is not None and space is not None
+        room = self.params.n_timesteps - self._num_timesteps
+        take = min(batch.size, max(room, 0))
+        if take < batch.size:
+            self.count("transport/after_budget", batch.size - take)
+        if take == 0:
+            return 0
+        low, high = space.low, space.high
+        episode_lengths = self._episode_steps.lengths(batch, take)
+        extend(
+            model.replay_buffer,  # type: ignore[arg-type]
+            batch.observations[:take],
+            batch.next_observations[:take],
+            scale_actions(batch.actions[:take], low, high),
+            batch.rewards[:take],
+            batch.terminated[:take],
+            batch.truncated[:take],
+        )
+        if self._normalization is not None:  # the statistics of exactly the (raw) rows stored
+            self._normalization.add_transitions(
+                batch.actor_id,
+                batch.observations[:take],
+                batch.rewards[:take],
+                batch.terminated[:take] | batch.truncated[:take],
+                batch.incarnation,
+            )
+        before = self._num_timesteps
+        self._num_timesteps += take
+        model.num_timesteps = self._num_timesteps
+        self.schedule.on_steps(before, self._num_timesteps)
+        ends = np.flatnonzero(batch.terminated[:take] | batch.truncated[:take])
+        ended = episode_lengths[: len(ends)]
+        for length, end in zip(ended, ends, strict=False):
+            # the step count when this episode ended (SB3 checks learning_starts there)
+            self.schedule.on_episode(length, before + int(end) + 1)
+            self._episode_pending_publish = True
+        self._open_steps = max(0, self._open_steps + take - sum(ended))
+        if self._num_timesteps >= self.params.n_timesteps and self._open_steps:
+            # the budget cut episodes short: train on their steps as if they had ended, so the
+            # final weights (which the final evaluation scores) have every gradient step
+            self.schedule.on_episode(self._open_steps, self._num_timesteps)
+            self._open_steps = 0
+            self._episode_pending_publish = True
+        return take
+
+    def train(self, now: float) -> bool:
+        """Up to `train_chunk` of the gradient steps owed, through the guard."""
+        model = self._model
+        assert model is not None
+        if model.replay_buffer is None or model.replay_buffer.size() == 0:
+            return False
+        steps = self.schedule.take(self.settings.train_chunk)
+        if steps == 0:
+            return False
+        model._update_current_progress_remaining(self._num_timesteps, self.params.n_timesteps)
+        guard = self._training_guard(model)
+        if not guard.train(steps, self.params.batch_size):
+            # non-finite values: the guard put the last published state back (and logged why)
+            self._train_metrics["learner/nonfinite_updates"] = float(guard.bad_updates)
+            self._train_metrics["learner/rollbacks"] = float(guard.bad_chunks)
+            return True
+        # SB3's train() logs its losses, entropy coefficient and std into the logger, which the next
+        # dump clears: keep the latest values for the status messages
+        for name, value in model.logger.name_to_value.items():
+            if name.startswith("train/") and isinstance(value, int | float) and not isinstance(value, bool):
+                self._train_metrics[name] = float(value)
+        self._updates_since_publish += steps
+        return True
+
+    def _training_guard(self, model: SAC) -> TrainingGuard:
+        """The guard of this model, with a fresh snapshot after each publish: the state it restores is
+        one the actors already have."""
+        if self._guard is None or self._guard.model is not model:
+            self._guard = TrainingGuard(model)
+            self._guarded_version = self._published_version
+        elif self._guarded_version != self._published_version:
+            self._guard.snapshot()
+            self._guarded_version = self._published_version
+        return self._guard
+
+    def budget_reached(self) -> bool:
+        return self._num_timesteps >= self.params.n_timesteps
+
+    def work_left(self) -> bool:
+        return self.schedule.owed >= 1
+
+    def publish_due(self, now: float) -> bool:
+        """ratio mode: after `publish_every_updates` gradient steps, or `publish_every_s` with at least
+        one; episodic mode: once an episode ended and its gradient steps are done."""
+        if self.settings.train_mode == "episodic":
+            return self._episode_pending_publish and self.schedule.owed < 1
+        return self._updates_since_publish >= self.settings.publish_every_updates or (
+            self._updates_since_publish > 0 and now - self._last_publish >= self.settings.publish_every_s
+        )
+
+    def export(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        assert self._model is not None
+        arrays, config = export_actor(self._model)
+        if self._normalization is None:
+            return arrays, config.to_dict()
+        self._normalization.freeze()  # the statistics this version's actors normalize with
+        return self._normalization.attach(arrays, config.to_dict())
+
+    def on_published(self, version: int, now: float) -> None:
+        self._published_version = version
+        self._updates_since_publish = 0
+        self._episode_pending_publish = False
+        self._last_publish = now
+
+    def metrics(self) -> dict[str, float]:
+        return {"learner/owed_updates": float(self.schedule.owed), **self._train_metrics}

@@ -1,0 +1,2 @@
+"""Zenoh sessions and the router, TLS/login/access-control configuration, and the deployment's
+certificates."""

@@ -1,0 +1,66 @@
+"""Zenoh session settings: what every Steady process sets on top of Zenoh's defaults."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+from steady_shared.zenoh.session import (
+    BLOCK_WAIT_KEY,
+    BLOCK_WAIT_US,
+    CLIENT_CONNECT_TIMEOUT_MS,
+    ZenohSettings,
+    open_session,
+)
+
+
+def value(settings: ZenohSettings, key: str) -> object:
+    return json.loads(settings.to_config().get_json(key))
+
+
+def test_a_blocked_put_waits_30_s_before_zenoh_closes_the_link() -> None:
+    assert value(ZenohSettings(), BLOCK_WAIT_KEY) == BLOCK_WAIT_US == 30_000_000
+
+
+def test_a_config_file_keeps_its_own_block_wait(tmp_path: Path) -> None:
+    path = tmp_path / "zenoh.json5"
+    path.write_text(
+        "{transport: {link: {tx: {queue: {congestion_control: {block: {wait_before_close: 1000}}}}}}}"
+    )
+    assert value(ZenohSettings(config_file=str(path)), BLOCK_WAIT_KEY) == 1000
+
+
+def test_scouting_is_off_and_the_receive_limit_is_applied() -> None:
+    settings = ZenohSettings(max_message_bytes=65536)
+    assert value(settings, "scouting/multicast/enabled") is False
+    assert value(settings, "transport/link/rx/max_message_size") == 65536
+
+
+def test_a_client_keeps_trying_its_router_until_it_is_up() -> None:
+    """Zenoh's client default is one attempt: a router still starting would end the process."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    endpoint = f"tcp/127.0.0.1:{port}"
+    client = ZenohSettings(mode="client", connect=(endpoint,))
+    assert value(client, "connect")["timeout_ms"] == CLIENT_CONNECT_TIMEOUT_MS  # type: ignore[index]
+    assert value(ZenohSettings(connect=(endpoint,)), "connect")["timeout_ms"] is None  # type: ignore[index]
+    routers: list[zenoh.Session] = []
+
+    def router_later() -> None:
+        time.sleep(1.0)
+        routers.append(open_session(ZenohSettings(mode="router", listen=(endpoint,))))
+
+    starter = threading.Thread(target=router_later)
+    starter.start()
+    started = time.monotonic()
+    session = open_session(client)
+    waited = time.monotonic() - started
+    session.close()
+    starter.join()
+    routers[0].close()
+    assert 0.9 <= waited < CLIENT_CONNECT_TIMEOUT_MS / 1000
