@@ -13,10 +13,11 @@ from steady_api import spec as api_spec
 from steady_api.executor import learner_argv, yaml_value
 from steady_api.settings import ApiSettings
 from steady_api.spec import RunSpec
-from steady_learner.common.params import ParamsError, SACParams, load_given
+from steady_learner.common.params import ParamsError, load_given
 from steady_learner.main import run_exploration
 from steady_learner.settings import build_parser, settings_from_args
 from steady_shared.params import sac as hyperparams
+from steady_shared.params.sac import SACParams
 
 
 def test_the_api_documents_every_shared_hyperparameter() -> None:

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from steady_shared.params.run import add_run_arguments
 from steady_shared.protocol.messages import (
     ON_POLICY_ALGORITHMS,
     ON_POLICY_VERSION,
@@ -23,7 +24,6 @@ from steady_shared.protocol.messages import (
 from steady_shared.signals import stop_event
 from steady_shared.zenoh.session import add_zenoh_arguments, open_session, zenoh_settings_from_args
 
-from steady_actor.control.loop_base import BARRIERS
 from steady_actor.control.realtime import RealtimeError, RealtimeSettings
 from steady_actor.control.rollout_loop import RolloutLoop
 from steady_actor.control.sac_loop import SWAP_POINTS, ControlLoop, LoopSettings
@@ -57,9 +57,6 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="MODULE",
         help="Import a module first (one that registers envs).",
-    )
-    parser.add_argument(
-        "--control-hz", type=float, default=0.0, help="Control rate; 0 = as fast as possible."
     )
     parser.add_argument("--seed", type=int, default=0, help="Seeds the env, warm-up actions and the noise.")
     parser.add_argument(
@@ -104,35 +101,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--swap-at", choices=SWAP_POINTS, default="resample")
     parser.add_argument(
-        "--barrier",
-        choices=BARRIERS,
-        default="hold",
-        help="PPO/A2C: while waiting for the next weights, hold (do not step) or keep stepping and discard.",
-    )
-    parser.add_argument(
         "--sde-sample-freq", type=int, default=None, help="Override the run's noise interval."
     )
     parser.add_argument("--max-steps", type=int, default=0)
     parser.add_argument("--max-episodes", type=int, default=0)
-    parser.add_argument("--eval-every-episodes", type=int, default=0)
-    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument(
+        "--eval-episodes", type=int, default=5, help="Episodes of each --eval-every-episodes evaluation."
+    )
     parser.add_argument(
         "--eval-every-steps",
         type=int,
         default=None,
-        help="Override the run's evaluation interval (run steps).",
+        help="Override the run's evaluation interval (run steps; the run's comes with the learner's reply).",
     )
     parser.add_argument(
         "--eval-between-episodes",
         action="store_true",
         help="Also run the run's step-based evaluations between this actor's training episodes.",
     )
-    parser.add_argument(
-        "--sync-at-reset",
-        action="store_true",
-        help="Wait at each episode end for weights trained on this actor's data.",
-    )
-    parser.add_argument("--sync-timeout-s", type=float, default=60.0)
     parser.add_argument("--hello-timeout-s", type=float, default=120.0)
     parser.add_argument(
         "--rt-priority",
@@ -143,6 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--cpu", type=int, default=None, help="Pin the control-loop thread to this CPU.")
     parser.add_argument("--summary-file", type=Path, default=None, help="Write a JSON summary here at exit.")
+    add_run_arguments(parser, "actor")
     add_registration_arguments(parser)
     add_zenoh_arguments(parser)
     return parser

@@ -22,8 +22,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Protocol
 
+from steady_shared.params.run import ON_POLICY, options_for
+
 from steady_api.settings import ApiSettings
-from steady_api.spec import ON_POLICY, ON_POLICY_STRATEGIES, RunSpec
+from steady_api.spec import ON_POLICY_STRATEGIES, RunSpec
 
 log = logging.getLogger(__name__)
 
@@ -119,23 +121,17 @@ def connectable(endpoint: str) -> str:
 def learner_argv(
     run_id: str, spec: RunSpec, run_dir: Path, listen: str, connect: list[str], settings: ApiSettings
 ) -> list[str]:
-    """The steady-learner command line for a run. A PPO/A2C run adds `--algo`, its rollout options,
-    `n_envs` = the run's workers, and `use_sde` (and `sde_sample_freq`) as its exploration strategy
-    implies when not given."""
-    argv = [
-        "--run-id",
-        run_id,
-        "--run-dir",
-        str(run_dir),
-        "--zenoh-listen",
-        listen,
-        "--train-mode",
-        spec.train_mode,
-        "--seed",
-        str(spec.seed),
-        "--torch-threads",
-        str(settings.learner_torch_threads),
-    ]
+    """The steady-learner command line for a run: each run option the learner takes
+    (`steady_shared.params.run`) whose value is not the learner's default (`--algo` for PPO/A2C, their
+    rollout options when set, ...), the hyperparameters as `-p`, and for PPO/A2C `n_envs` = the run's
+    workers and `use_sde` (and `sde_sample_freq`) as the exploration strategy implies when not given."""
+    argv = ["--run-id", run_id, "--run-dir", str(run_dir), "--zenoh-listen", listen]
+    argv += ["--torch-threads", str(settings.learner_torch_threads)]
+    values = spec.option_values()
+    for declared in options_for("learner"):
+        value = values.get(declared.name)
+        if value is not None and value != declared.default:
+            argv += [declared.flag("learner"), repr(float(value)) if declared.kind is float else str(value)]
     for endpoint in connect:
         argv += ["--zenoh-connect", endpoint]
     for key, value in spec.hyperparams.given().items():
@@ -146,7 +142,6 @@ def learner_argv(
     argv += ["-p", f"n_timesteps={spec.total_timesteps}"]
     if spec.algorithm in ON_POLICY:
         given = spec.hyperparams.given()
-        argv += ["--algo", spec.algorithm]
         if "n_envs" not in given:
             argv += ["-p", f"n_envs={spec.workers}"]
         if "use_sde" not in given:
@@ -154,17 +149,9 @@ def learner_argv(
         if "sde_sample_freq" not in given and spec.exploration.params.get("sample_freq") not in (None, 0):
             # PPO/A2C resample as sde_sample_freq says: the strategy's sample_freq is that key
             argv += ["-p", f"sde_sample_freq={spec.exploration_strategy().sample_freq}"]
-        if spec.rollout_timeout_s is not None:
-            argv += ["--rollout-timeout-s", repr(float(spec.rollout_timeout_s))]
-        if spec.min_workers is not None:
-            argv += ["--min-workers", str(spec.min_workers)]
     argv += ["--exploration", spec.exploration.name]
     for key, param in spec.exploration.params.items():
         argv += ["-e", f"{key}={yaml_value(param)}"]
-    if spec.eval.every_steps:
-        argv += ["--eval-every-steps", str(spec.eval.every_steps), "--eval-episodes", str(spec.eval.episodes)]
-    if spec.checkpoint_every_steps:
-        argv += ["--checkpoint-every-steps", str(spec.checkpoint_every_steps)]
     return [*argv, *settings.learner_extra_args]
 
 

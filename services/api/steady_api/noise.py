@@ -24,12 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from steady_shared.exploration.gsde import sde_std
+from steady_shared.params.run import ON_POLICY
 from steady_shared.policies.actor_critic import ActorCriticConfig, ActorCriticPolicy
 from steady_shared.policies.obs_normalization import split_normalization
 from steady_shared.protocol.messages import PolicyWeights
-
-ON_POLICY = ("ppo", "a2c")
-"""Algorithms whose weights are an `ActorCriticPolicy` (the others ship SAC's actor)."""
 
 MAX_REPLAY_VALUES = 500_000_000
 """Refuse to replay more standard-normal values than this in one request (about 10 s here)."""

@@ -8,6 +8,11 @@ checked, without importing torch, by the run's algorithm's declaration (`steady_
 shared module. The exploration strategy is validated by `steady_shared.exploration.strategies`, the module the
 learner and actors use.
 
+The run's own options (algorithm, train_mode, workers, seed, total_timesteps, control_hz, the
+deadlines, barrier, eval, checkpoint_every_steps) are declared in `steady_shared.params.run`, the one
+place the learner's, actor's, launcher's and CLI's flags also come from: each field here takes its
+default, range and description from there (`_run_field`); its rules between fields stay here.
+
 PPO and A2C: the Zoo's `n_envs` is the run's number of workers. `workers` and `hyperparams.n_envs`
 are two names of one number: give either (or both, equal); the learner gets `n_envs = workers`.
 
@@ -21,7 +26,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Mapping
-from typing import TYPE_CHECKING, Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any
 
 from pydantic import (
     BaseModel,
@@ -41,13 +46,20 @@ from pydantic import (
 )
 from pydantic_core import InitErrorDetails, PydanticCustomError
 from steady_shared.exploration.strategies import STRATEGIES, Exploration, ExplorationError
-from steady_shared.params.by_algorithm import ALGORITHMS, params_class
+from steady_shared.params.by_algorithm import params_class
+from steady_shared.params.run import (
+    ALGORITHMS,
+    ON_POLICY,
+    WORKERS_MAX,
+    Barrier,
+    TrainMode,
+    option,
+    options_for,
+)
 from steady_shared.params.sac import RUN_SPEC_REFUSED, HyperparamError, ZooParams, check_exploration
 
 log = logging.getLogger(__name__)
 
-ON_POLICY = ("ppo", "a2c")
-"""Algorithms trained over synchronous rollouts of every worker (the on-policy fields apply)."""
 ON_POLICY_STRATEGIES = {"gsde": True, "gaussian": False}
 """Exploration strategies of a PPO/A2C run, with the use_sde each means (the policy's own
 distribution: a gSDE matrix per worker, or SB3's diagonal Gaussian)."""
@@ -68,8 +80,6 @@ WRAPPER_PATTERN = (
 )
 
 STRICT = ConfigDict(extra="forbid", strict=True)
-
-UInt31 = Annotated[int, Field(ge=0, le=2**31 - 1)]
 
 
 class _Model(BaseModel):
@@ -187,10 +197,6 @@ def _unknown_keys(algorithm: str, given: Mapping[Any, Any]) -> list[InitErrorDet
     ]
 
 
-WORKERS_MAX = 256
-"""Most worker slots a run has (RunSpec.workers' bound)."""
-
-
 def _refuse(loc: tuple[str, ...], message: str, given: Any) -> None:
     """Raise a validation error located at `loc` (inside the spec) with `message`."""
     raise ValidationError.from_exception_data(
@@ -219,12 +225,20 @@ class ExplorationSpec(_Model):
         return value
 
 
+def _run_field(name: str) -> Any:
+    """The field of the run option `name` (`steady_shared.params.run`): its default (None for an
+    option whose process applies the default), range and description."""
+    declared = option(name)
+    default = None if declared.api_optional else declared.default
+    return Field(default=default, description=declared.description(), ge=declared.low, le=declared.high)
+
+
 class EvalSpec(_Model):
     """Deterministic evaluation: `episodes` episodes each time the run passes a multiple of
     `every_steps` steps (0: no evaluation)."""
 
-    every_steps: int = Field(default=0, ge=0, le=10**10)
-    episodes: int = Field(default=5, ge=1, le=1000)
+    every_steps: int = _run_field("eval_every_steps")
+    episodes: int = _run_field("eval_episodes")
 
 
 class RunSpec(_Model):
@@ -255,11 +269,7 @@ class RunSpec(_Model):
         "its keys (history, continuity_penalty,weight=W, time_feature[,max_steps=N]; the actor checks "
         "the names and keys).",
     )
-    algorithm: str = Field(
-        default="sac",
-        description="sac, ppo or a2c. PPO/A2C train over synchronous rollouts of every worker "
-        "(n_steps each with one weights version).",
-    )
+    algorithm: str = _run_field("algorithm")
     hyperparams: SACHyperparams | PPOHyperparams | A2CHyperparams = Field(
         default_factory=dict,
         validate_default=True,
@@ -267,46 +277,19 @@ class RunSpec(_Model):
     )
     exploration: ExplorationSpec = Field(default_factory=ExplorationSpec, validate_default=True)
     """Validated even when left out: the default strategy (gsde) must agree with hyperparams.use_sde."""
-    workers: int = Field(
-        default=1,
-        ge=1,
-        le=WORKERS_MAX,
-        description="Worker slots (one noise stream each). PPO/A2C: the Zoo's n_envs; every round "
-        "trains on one rollout per worker.",
-    )
-    shared_noise: bool = Field(
-        default=False,
-        description="Give every slot the same noise seed (slot 0's): one exploration stream for all "
-        "workers, the paper's parallel-sampling ablation. Default: a distinct seed per slot.",
-    )
-    rollout_timeout_s: float | None = Field(
-        default=None,
-        ge=0,
-        le=86_400,
-        description="PPO/A2C: after the first complete rollout of a weights version, the learner waits "
-        "this long at most for the others, then trains on those present if at least min_workers "
-        "(0: wait forever). Default: the learner's (30 s).",
-    )
-    min_workers: int | None = Field(
-        default=None,
-        ge=1,
-        le=WORKERS_MAX,
-        description="PPO/A2C: fewest rollouts a round trains on at the rollout_timeout_s deadline, at most "
-        "workers. Default: the learner's (1: train on what is there at the deadline).",
-    )
-    barrier: Literal["hold", "discard"] | None = Field(
-        default=None,
-        description="PPO/A2C: what a worker does while it waits for the next weights: hold (do not step "
-        "the env) or discard (keep stepping with the old weights, send nothing). Default: the actor's "
-        "(hold).",
-    )
-    seed: UInt31 = 0
-    total_timesteps: int = Field(default=20_000, ge=1, le=10**10)
-    control_hz: float = Field(default=0.0, ge=0, le=10_000, description="Actors' control rate, 0: free.")
-    train_mode: Literal["ratio", "episodic"] = "ratio"
-    sync_at_reset: bool = Field(default=False, description="Actors wait at reset for fresh weights.")
+    # the run options (steady_shared.params.run): default, range and description declared there
+    workers: int = _run_field("workers")
+    shared_noise: bool = _run_field("shared_noise")
+    rollout_timeout_s: float | None = _run_field("rollout_timeout_s")
+    min_workers: int | None = _run_field("min_workers")
+    barrier: Barrier | None = _run_field("barrier")
+    seed: int = _run_field("seed")
+    total_timesteps: int = _run_field("total_timesteps")
+    control_hz: float = _run_field("control_hz")
+    train_mode: TrainMode = _run_field("train_mode")
+    sync_at_reset: bool = _run_field("sync_at_reset")
     eval: EvalSpec = Field(default_factory=EvalSpec)
-    checkpoint_every_steps: int | None = Field(default=None, ge=1, le=10**10)
+    checkpoint_every_steps: int | None = _run_field("checkpoint_every_steps")
 
     @field_validator("algorithm")
     @classmethod
@@ -432,6 +415,17 @@ class RunSpec(_Model):
         except HyperparamError as error:
             raise ValueError(f"hyperparams.{error}") from None
         return value
+
+    def option_values(self) -> dict[str, Any]:
+        """The run options' values by option name (`steady_shared.params.run`; None: unset, the
+        process's default applies)."""
+        values: dict[str, Any] = {}
+        for declared in options_for("api"):
+            value: Any = self
+            for part in str(declared.api).split("."):
+                value = getattr(value, part)
+            values[declared.name] = value
+        return values
 
     def exploration_strategy(self) -> Exploration:
         """The validated strategy with its defaults filled in."""

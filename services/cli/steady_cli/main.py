@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
+from steady_shared.params.run import add_run_arguments, options_for, run_values
+
 from steady_cli.client import DEFAULT_API_URL, ApiClient, ApiError, ApiUnreachable
 from steady_cli.download_bar import ProgressBar
 from steady_cli.spec import SpecError, build_spec
@@ -123,31 +125,26 @@ def update_pairs(run: dict[str, Any]) -> list[tuple[str, str]]:
 
 
 # -- runs ------------------------------------------------------------------------------------------
+def create_spec(args: argparse.Namespace) -> dict[str, Any]:
+    """The body of `runs create`: the spec file merged with the flags (SpecError naming a bad one).
+    The run options' flags (steady_shared.params.run) are None when not given: the file's value stands."""
+    values = run_values(args, "cli")
+    top = {str(o.api): values[o.name] for o in options_for("cli") if "." not in str(o.api)}
+    return build_spec(
+        args.spec,
+        scalars={"name": args.name, "env": args.env, **top},
+        hyperparams=args.param,
+        env_kwargs=args.env_kwarg,
+        exploration=args.exploration,
+        exploration_params=args.exploration_param,
+        eval_every_steps=values["eval_every_steps"],
+        eval_episodes=values["eval_episodes"],
+    )
+
+
 def cmd_runs_create(api: ApiClient, args: argparse.Namespace) -> int:
     try:
-        spec = build_spec(
-            args.spec,
-            scalars={
-                "name": args.name,
-                "env": args.env,
-                "algorithm": args.algorithm,
-                "workers": args.workers,
-                "seed": args.seed,
-                "total_timesteps": args.total_timesteps,
-                "control_hz": args.control_hz,
-                "train_mode": args.train_mode,
-                "shared_noise": True if args.shared_noise else None,
-                "rollout_timeout_s": args.rollout_timeout_s,
-                "min_workers": args.min_workers,
-                "barrier": args.barrier,
-            },
-            hyperparams=args.param,
-            env_kwargs=args.env_kwarg,
-            exploration=args.exploration,
-            exploration_params=args.exploration_param,
-            eval_every_steps=args.eval_every_steps,
-            eval_episodes=args.eval_episodes,
-        )
+        spec = create_spec(args)
     except SpecError as exc:
         print(f"steady: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -430,26 +427,13 @@ def build_parser() -> argparse.ArgumentParser:
     create.add_argument("spec", nargs="?", type=Path, help="YAML or JSON run spec (flags override it)")
     create.add_argument("--name")
     create.add_argument("--env", help="gymnasium id or module:factory")
-    create.add_argument("--algorithm")
-    create.add_argument("--workers", type=int)
-    create.add_argument("--seed", type=int)
-    create.add_argument("--total-timesteps", type=int)
-    create.add_argument("--control-hz", type=float)
-    create.add_argument("--train-mode", choices=("ratio", "episodic"))
-    create.add_argument(
-        "--shared-noise", action="store_true", help="one noise seed for every worker (the ablation)"
-    )
-    create.add_argument("--rollout-timeout-s", type=float, help="PPO/A2C: straggler deadline (0: wait)")
-    create.add_argument("--min-workers", type=int, help="PPO/A2C: fewest rollouts a round trains on")
-    create.add_argument("--barrier", choices=("hold", "discard"), help="PPO/A2C: the wait for new weights")
+    add_run_arguments(create, "cli")  # --algorithm, --workers, ...: unset keeps the spec file's
     create.add_argument(
         "-p", "--param", action="append", default=[], metavar="KEY=VALUE", help="hyperparameter"
     )
     create.add_argument("--env-kwarg", action="append", default=[], metavar="KEY=VALUE")
     create.add_argument("--exploration", metavar="NAME", help="exploration strategy (e.g. gsde)")
     create.add_argument("--exploration-param", action="append", default=[], metavar="KEY=VALUE")
-    create.add_argument("--eval-every-steps", type=int)
-    create.add_argument("--eval-episodes", type=int)
     create.add_argument("--start", action="store_true", help="start the run once created")
 
     listing = leaf(runs_cmds, "list", cmd_runs_list, "list runs (newest first)")

@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from steady_shared.exploration.strategies import STRATEGIES
-from steady_shared.params.by_algorithm import ALGORITHMS, params_class
+from steady_shared.params.by_algorithm import params_class
+from steady_shared.params.run import Role, add_run_arguments, options_for, run_values
 from steady_shared.params.sac import HyperparamError, ZooParams
 from steady_shared.params.zoo_file import load_raw
 from steady_shared.signals import stop_event
@@ -27,12 +28,9 @@ from steady_shared.zenoh.session import ZenohSettings, open_session
 from steady_launcher.processes import Child, start, stop_all, tail
 from steady_launcher.progress_view import ProgressView
 from steady_launcher.with_api import run_with_api
-from steady_launcher.workers import DEFAULT_ACTORS, worker_count
+from steady_launcher.workers import worker_count
 
 log = logging.getLogger("steady_launcher")
-
-
-"""Actors of a SAC run when --actors is not given."""
 
 
 def free_port() -> int:
@@ -46,17 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="steady-local", description=__doc__.splitlines()[0] if __doc__ else ""
     )
     parser.add_argument("--env", default="Pendulum-v1", help="Gymnasium id or module:factory.")
-    parser.add_argument(
-        "--algo", choices=ALGORITHMS, default="sac", help="Algorithm the learner trains (default: sac)."
-    )
-    parser.add_argument(
-        "--actors",
-        type=int,
-        default=None,
-        help=f"Number of actor processes (default: {DEFAULT_ACTORS}; ppo/a2c: the hyperparameters' n_envs).",
-    )
-    parser.add_argument("--total-timesteps", type=int, default=None, help="Training budget (env steps).")
-    parser.add_argument("--control-hz", type=float, default=0.0, help="Each actor's control rate (0: free).")
+    add_run_arguments(parser, "launcher")
     parser.add_argument("--run-id", default=None, help="Default: {env}__{seed}__{time}.")
     parser.add_argument("--runs-dir", type=Path, default=Path("runs"))
     parser.add_argument(
@@ -66,17 +54,6 @@ def build_parser() -> argparse.ArgumentParser:
         "--hyperparams-entry", default=None, help="Entry of that file to use (default: --env)."
     )
     parser.add_argument("-p", "--param", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--train-mode", choices=("ratio", "episodic"), default="ratio")
-    parser.add_argument(
-        "--sync-at-reset", action="store_true", help="Actors wait for fresh weights at reset."
-    )
-    parser.add_argument(
-        "--sync-timeout-s",
-        type=float,
-        default=600.0,
-        help="With --sync-at-reset, the longest an actor waits at reset before going on with older weights.",
-    )
-    parser.add_argument("--eval-every-episodes", type=int, default=0)
     parser.add_argument(
         "--exploration",
         choices=sorted(STRATEGIES),
@@ -92,20 +69,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="e.g. sample_freq=8",
     )
     parser.add_argument(
-        "--eval-every-steps",
-        type=int,
-        default=0,
-        help="Deterministic evaluation every N run steps by a dedicated evaluation actor (0: none).",
-    )
-    parser.add_argument("--eval-episodes", type=int, default=5, help="Episodes per evaluation.")
-    parser.add_argument(
         "--wrapper",
         action="append",
         default=[],
         metavar="SPEC",
         help="Env wrapper for every actor (repeatable).",
     )
-    parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--port", type=int, default=0, help="Loopback port for the learner (0: pick one).")
     parser.add_argument("--torch-threads", type=int, default=1)
     parser.add_argument(
@@ -142,16 +111,22 @@ def flags(**values: object) -> list[str]:
     return [part for name, value in values.items() for part in (f"--{name.replace('_', '-')}", str(value))]
 
 
+def passed_on(args: argparse.Namespace, to: Role) -> dict[str, list[str]]:
+    """The run options steady-local and the child `to` both take: the child's flag -> its part of the
+    child's command line, with the launcher's value (a switch only when on)."""
+    values = run_values(args, "launcher")
+    parts: dict[str, list[str]] = {}
+    for declared in options_for("launcher"):
+        if to in declared.roles():
+            flag, value = declared.flag(to), values[declared.name]
+            parts[flag] = ([flag] if value else []) if declared.kind is bool else [flag, str(value)]
+    return parts
+
+
 def learner_command(args: argparse.Namespace, run_id: str, run_dir: Path, endpoint: str) -> list[str]:
-    command = flags(
-        run_id=run_id,
-        run_dir=run_dir,
-        zenoh_listen=endpoint,
-        train_mode=args.train_mode,
-        seed=args.seed,
-        torch_threads=args.torch_threads,
-        algo=args.algo,
-    )
+    command = flags(run_id=run_id, run_dir=run_dir, zenoh_listen=endpoint, torch_threads=args.torch_threads)
+    for part in passed_on(args, "learner").values():  # --algo, --train-mode, --seed, --eval-every-steps, ...
+        command += part
     if args.hyperparams:
         command += flags(hyperparams=args.hyperparams, env_id=args.hyperparams_entry or args.env)
     for override in args.param:
@@ -164,8 +139,6 @@ def learner_command(args: argparse.Namespace, run_id: str, run_dir: Path, endpoi
         command += ["--exploration", args.exploration]
     for param in args.exploration_param:
         command += ["-e", param]
-    if args.eval_every_steps:
-        command += flags(eval_every_steps=args.eval_every_steps, eval_episodes=args.eval_episodes)
     return command
 
 
@@ -181,14 +154,14 @@ def actor_command(
         zenoh_connect=endpoint,
         zenoh_listen="tcp/127.0.0.1:0",
         seed=args.seed * 1000 + index + 1 + (500 if role == "eval" else 0),
-        control_hz=args.control_hz,
         summary_file=run_dir / f"{actor_id}.json",
-        eval_every_episodes=args.eval_every_episodes,
     )
+    # --control-hz, --eval-every-episodes, and for training actors --sync-at-reset, --sync-timeout-s
+    for flag, part in passed_on(args, "actor").items():
+        if role == "train" or flag not in ("--sync-at-reset", "--sync-timeout-s"):
+            command += part
     for wrapper in args.wrapper:
         command += ["--wrapper", wrapper]
-    if args.sync_at_reset and role == "train":
-        command += ["--sync-at-reset", "--sync-timeout-s", str(args.sync_timeout_s)]
     if role == "train" and not args.no_spool:
         command += ["--spool-dir", str(spool_dir(run_dir, actor_id))]
     return command

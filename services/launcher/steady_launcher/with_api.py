@@ -37,6 +37,7 @@ import httpx
 from steady_api.executor import LEARNER_MODULE, PID_FILE
 from steady_learner.settings import parse_key_values
 from steady_shared.params.by_algorithm import params_class, parse_for
+from steady_shared.params.run import options_for, run_values
 from steady_shared.params.sac import HyperparamError
 from steady_shared.params.zoo_file import load_raw
 
@@ -53,9 +54,11 @@ class ApiError(RuntimeError):
 
 
 def run_spec(args: argparse.Namespace, run_id: str) -> dict[str, Any]:
-    """The REST RunSpec for the launcher's flags (hyperparameters: the YAML entry, then -p, typed by
-    `--algo`'s rules). The workers are --actors, else (ppo/a2c) the hyperparameters' n_envs; the
-    exploration is --exploration, else gsde with use_sde and gaussian without."""
+    """The REST RunSpec for the launcher's flags: each run option steady-local and the api both take
+    (`steady_shared.params.run`) at its RunSpec field, and the hyperparameters (the YAML entry, then -p,
+    typed by `--algo`'s rules). The workers are --actors, else (ppo/a2c) the hyperparameters' n_envs;
+    the budget --total-timesteps, else the hyperparameters' n_timesteps; the exploration is
+    --exploration, else gsde with use_sde and gaussian without."""
     # read and typed as the learner reads them (n_timesteps: !!float 1e6 is the int 1000000)
     try:
         raw = load_raw(args.hyperparams, args.param, args.hyperparams_entry or args.env)
@@ -76,18 +79,17 @@ def run_spec(args: argparse.Namespace, run_id: str) -> dict[str, Any]:
         "run_id": run_id,
         "env": args.env,
         "wrappers": list(args.wrapper),
-        "algorithm": args.algo,
         "hyperparams": hyperparams,
         "exploration": exploration,
-        "workers": workers,
-        "seed": args.seed,
-        "total_timesteps": int(float(total)),
-        "control_hz": args.control_hz,
-        "train_mode": args.train_mode,
-        "sync_at_reset": bool(args.sync_at_reset),
     }
-    if args.eval_every_steps:
-        spec["eval"] = {"every_steps": args.eval_every_steps, "episodes": args.eval_episodes}
+    values = {**run_values(args, "launcher"), "workers": workers, "total_timesteps": int(float(total))}
+    for declared in options_for("launcher"):
+        if declared.api is not None:  # algorithm, workers, seed, ..., eval.every_steps, eval.episodes
+            *parents, key = declared.api.split(".")
+            place = spec
+            for parent in parents:
+                place = place.setdefault(parent, {})
+            place[key] = values[declared.name]
     return spec
 
 

@@ -5,10 +5,11 @@ from __future__ import annotations
 import argparse
 
 from steady_shared.params.on_policy import OnPolicyParams
+from steady_shared.params.run import LOCAL_WORKERS
 from steady_shared.params.sac import ZooParams
 
-DEFAULT_ACTORS = 2
-"""Actors of a SAC run without --actors."""
+DEFAULT_ACTORS = LOCAL_WORKERS
+"""Actors of a SAC run without --actors (steady_shared.params.run, where --actors is declared)."""
 
 
 def worker_count(args: argparse.Namespace, params: ZooParams) -> tuple[int, str]:

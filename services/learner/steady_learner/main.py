@@ -8,18 +8,13 @@ from collections.abc import Mapping
 from typing import Any
 
 from steady_shared.exploration.strategies import Exploration
-from steady_shared.params.sac import check_exploration
+from steady_shared.params.on_policy import A2CParams, PPOParams
+from steady_shared.params.run import ON_POLICY
+from steady_shared.params.sac import SACParams, check_exploration
 from steady_shared.signals import on_stop_signals
 
 from steady_learner.algorithm import Algorithm
-from steady_learner.common.params import (
-    A2CParams,
-    ParamsError,
-    PPOParams,
-    SACParams,
-    load_given,
-    load_params_for,
-)
+from steady_learner.common.params import ParamsError, load_given, load_params_for
 from steady_learner.on_policy.algorithm import OnPolicyAlgorithm
 from steady_learner.sac.algorithm import SACAlgorithm
 from steady_learner.service import Learner
@@ -66,7 +61,7 @@ def build_algorithm(
 ) -> tuple[Algorithm, Exploration]:
     """The run's algorithm (`--algo`) with its hyperparameters and exploration strategy; raises
     ParamsError or ValueError with the reason when they do not fit."""
-    if settings.algorithm in ("ppo", "a2c"):
+    if settings.algorithm in ON_POLICY:
         return on_policy_algorithm(settings, hyperparams, overrides, env_id)
     given = load_given(hyperparams, overrides, env_id=env_id)
     params = SACParams.from_zoo(given)

@@ -1,7 +1,8 @@
 """The learner's settings: where it talks, how it trains, where it writes. Built once in `main()`.
 
-Network and process settings live here; the experiment's hyperparameters are `SACParams` (or the
-on-policy params of a PPO / A2C run).
+Network and process settings live here; the run's options (algorithm, train mode, seed, deadlines,
+evaluation, checkpoints) are declared in `steady_shared.params.run`, which adds their flags; the
+experiment's hyperparameters are `SACParams` (or the on-policy params of a PPO / A2C run).
 """
 
 from __future__ import annotations
@@ -12,11 +13,9 @@ from pathlib import Path
 from typing import Any
 
 from steady_shared.exploration.strategies import STRATEGIES
+from steady_shared.params.run import ALGORITHMS, ROLLOUT_TIMEOUT_S, TRAIN_MODES, add_run_arguments
 from steady_shared.zenoh.session import ZenohSettings, add_zenoh_arguments, zenoh_settings_from_args
 
-ALGORITHMS = ("sac", "ppo", "a2c")
-"""What a learner trains: SAC off-policy, or PPO / A2C over synchronous rollouts of its workers."""
-TRAIN_MODES = ("ratio", "episodic")
 DEFAULT_MAX_MESSAGE_BYTES = 1024 * 1024
 """1 MiB: a 64-transition batch of a 376-dim observation (Humanoid) is ~200 KB, of Pendulum ~3 KB."""
 DEFAULT_MAX_ABS_VALUE = 1e6
@@ -33,7 +32,7 @@ class LearnerSettings:
     zenoh: ZenohSettings
     algorithm: str = "sac"
     """sac, ppo or a2c (`ALGORITHMS`)."""
-    rollout_timeout_s: float = 30.0
+    rollout_timeout_s: float = ROLLOUT_TIMEOUT_S
     """PPO/A2C: once the first complete rollout fragment of a weights version is in, wait this long
     at most for the others before training on those present (if at least `min_workers`); 0 waits
     for all of them forever."""
@@ -165,28 +164,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "-p", "--param", action="append", default=[], metavar="KEY=VALUE", help="Override one hyperparameter."
     )
-    parser.add_argument("--algo", choices=ALGORITHMS, default="sac", help="Algorithm to train (default sac).")
-    parser.add_argument(
-        "--rollout-timeout-s",
-        type=float,
-        default=30.0,
-        help="PPO/A2C: after the first complete rollout of a version, wait this long at most for the "
-        "others (0: forever; default 30).",
-    )
-    parser.add_argument(
-        "--min-workers",
-        type=int,
-        default=1,
-        help="PPO/A2C: fewest complete rollouts to train on at the deadline (default 1; 0: all workers).",
-    )
-    parser.add_argument("--train-mode", choices=TRAIN_MODES, default="ratio")
+    add_run_arguments(parser, "learner")
     parser.add_argument("--updates-per-step", type=float, default=None)
     parser.add_argument("--publish-every-updates", type=int, default=64)
     parser.add_argument("--publish-every-s", type=float, default=2.0)
     parser.add_argument("--train-chunk", type=int, default=16)
-    parser.add_argument("--checkpoint-every-steps", type=int, default=10_000)
     parser.add_argument("--log-every-s", type=float, default=5.0)
-    parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--torch-threads", type=int, default=0)
     parser.add_argument(
@@ -248,10 +231,6 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="One parameter of the strategy, e.g. sample_freq=8 (gsde) or sigma=0.2 (ou).",
     )
-    parser.add_argument(
-        "--eval-every-steps", type=int, default=0, help="Evaluate every N run steps (0: never)."
-    )
-    parser.add_argument("--eval-episodes", type=int, default=5, help="Episodes per evaluation.")
     parser.add_argument("--final-eval-timeout-s", type=float, default=600.0)
     add_zenoh_arguments(parser)
     return parser

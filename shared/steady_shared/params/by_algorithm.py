@@ -8,6 +8,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from steady_shared.params.on_policy import A2CParams, PPOParams
+from steady_shared.params.run import ALGORITHMS
 from steady_shared.params.sac import SACParams
 from steady_shared.params.zoo_values import HyperparamError
 
@@ -15,8 +16,7 @@ __all__ = ["ALGORITHMS", "params_class", "parse_for"]
 
 ParamsClass = type[SACParams] | type[PPOParams] | type[A2CParams]
 _CLASSES: dict[str, ParamsClass] = {"sac": SACParams, "ppo": PPOParams, "a2c": A2CParams}
-ALGORITHMS = tuple(_CLASSES)
-"""The algorithms Steady trains, by the names runs use."""
+"""The declaration of each of the run options' ALGORITHMS (steady_shared.params.run)."""
 
 
 def params_class(algorithm: str) -> ParamsClass:

@@ -18,6 +18,7 @@ from typing import Annotated, Any, TypeAlias
 
 import numpy as np
 
+from steady_shared.params import run as run_options
 from steady_shared.protocol.schema import (
     UINT32_MAX,
     Array,
@@ -68,10 +69,10 @@ ROLES: frozenset[str] = frozenset({"train", "eval"})
 """Values allowed in ``ActorHello.role``: a training actor sends transitions; an evaluation actor only
 runs deterministic evaluation episodes and reports them."""
 
-ALGORITHMS: frozenset[str] = frozenset({"sac", "ppo", "a2c"})
-"""Values allowed in ``HelloReply.algorithm``: the run's learning algorithm."""
+ALGORITHMS: frozenset[str] = frozenset(run_options.ALGORITHMS)
+"""Values allowed in ``HelloReply.algorithm``: the run's learning algorithm (sac, ppo, a2c)."""
 
-ON_POLICY_ALGORITHMS: frozenset[str] = frozenset({"ppo", "a2c"})
+ON_POLICY_ALGORITHMS: frozenset[str] = frozenset(run_options.ON_POLICY)
 """The algorithms whose training actors run synchronous rollouts of ``HelloReply.rollout_steps``."""
 
 ParamValue: TypeAlias = str | int | float | bool

@@ -17,6 +17,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 from steady_shared.continuity import ContinuityMeter
+from steady_shared.params.run import BARRIERS
 from steady_shared.policies.actor_critic import ActorCriticPolicy
 from steady_shared.policies.obs_normalization import ObsNormalizer
 from steady_shared.policies.sac_actor import SACActorPolicy
@@ -31,9 +32,6 @@ from steady_actor.transport.link import ActorLink
 log = logging.getLogger(__name__)
 
 SWAP_POINTS = ("immediate", "resample", "episode")
-
-BARRIERS = ("hold", "discard")
-"""What an on-policy worker does while it waits for the next weights version (`rollout_loop.py`)."""
 
 VERSIONS_KEPT = 1000
 """The summary lists the most recent this many installed weights versions (memory stays bounded)."""
