@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 from steady_learner import checkpoint
-from steady_learner.common.params import SACParams
 from steady_learner.sac.algorithm import SACAlgorithm
 from steady_learner.service import Learner
 from steady_learner.settings import LearnerSettings
 from steady_shared.exploration.strategies import Exploration
+from steady_shared.params.sac import SACParams
 from steady_shared.zenoh.session import ZenohSettings
 
 

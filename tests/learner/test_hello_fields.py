@@ -6,12 +6,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from steady_learner.common.params import SACParams
 from steady_learner.intake.ingest import Admission
 from steady_learner.sac.algorithm import SACAlgorithm
 from steady_learner.service import Learner
 from steady_learner.settings import LearnerSettings
 from steady_shared.exploration.strategies import Exploration
+from steady_shared.params.sac import SACParams
 from steady_shared.protocol.codec import encode
 from steady_shared.protocol.messages import ActorHello, BoxSpace
 from steady_shared.zenoh.session import ZenohSettings

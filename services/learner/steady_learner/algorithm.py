@@ -21,14 +21,13 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from steady_shared.protocol.messages import ActorHello, BoxSpace, TransitionBatch, refusal_for_algorithm
 
-ALGORITHMS = ("sac", "ppo", "a2c")
-
 Count = Callable[[str, int], None]
 """Adds to one of the run's counters (shown in status, saved with checkpoints): `count(name, n)`."""
 
 
 class Algorithm(ABC):
-    """One run's learning algorithm, driven by `service.Learner` (see /work/notes/seam.md)."""
+    """One run's learning algorithm, driven by `service.Learner` (docs/architecture.md, "The algorithm
+    seam")."""
 
     name: str
     """"sac", "ppo" or "a2c" (also `HelloReply.algorithm` and `state.json`'s `algorithm`)."""

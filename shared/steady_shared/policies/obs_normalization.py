@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from steady_shared.policies.sac_actor import float32_array
+from steady_shared.policies.base import float32_array
 
 __all__ = [
     "ARRAY_KEYS",

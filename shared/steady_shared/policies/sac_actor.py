@@ -14,7 +14,9 @@ The computation is exactly SB3's, in float32 like SB3 itself:
   ``low + 0.5 * (a + 1) * (high - low)``.
 
 The single-observation path (:meth:`SACActorPolicy.act`) reuses preallocated buffers so a control
-step allocates only its returned action (plus small temporaries for input checks).
+step allocates only its returned action (plus small temporaries for input checks). Loading and
+checking the arrays, the batched forward pass, the mean and the rescaling are shared with the PPO /
+A2C policy in :mod:`steady_shared.policies.base`.
 """
 
 from __future__ import annotations
@@ -22,11 +24,20 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar
 
 import numpy as np
 
-from steady_shared.exploration.gsde import GSDENoise, sde_std
+from steady_shared.policies.base import (
+    SUPPORTED_ACTIVATIONS,
+    NumpyPolicy,
+    PolicyConfigBase,
+    activate,
+    check_activation,
+    check_bools,
+    check_shape,
+    float32_array,
+    layer_sizes,
+)
 
 __all__ = [
     "DISTRIBUTIONS",
@@ -39,11 +50,6 @@ __all__ = [
     "float32_array",
 ]
 
-#: Activation names accepted by :class:`PolicyConfig`, matching the torch modules of the same role:
-#: ``nn.ReLU``, ``nn.Tanh``, ``nn.ELU`` (alpha=1), ``nn.LeakyReLU`` (negative_slope=0.01),
-#: ``nn.SiLU`` and ``nn.GELU`` (exact erf form, ``approximate="none"``).
-SUPPORTED_ACTIVATIONS: tuple[str, ...] = ("relu", "tanh", "elu", "leaky_relu", "silu", "gelu")
-
 #: Action distributions of the SAC actors the numpy policy reproduces:
 #: ``sde_latent``: gSDE, the noise is ``latent @ theta`` (``SAC(use_sde=True)``, the default);
 #: ``sde_obs``: the original SDE, the noise is ``obs @ theta`` (``steady_learner.sac.sde_obs``);
@@ -53,34 +59,13 @@ DISTRIBUTIONS: tuple[str, ...] = ("sde_latent", "sde_obs", "squashed_gaussian")
 #: SB3's clamp on the state-dependent log std of the unstructured (``use_sde=False``) SAC actor.
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
-_SQRT_HALF = math.sqrt(0.5)
-_ERF = np.frompyfunc(math.erf, 1, 1)
-# exp(-x) for x below this would overflow float32; SiLU is ~0 there anyway (x * e^x < 1e-33).
-_SILU_EXP_CAP = np.float32(80.0)
-_LEAKY_SLOPE = np.float32(0.01)
-
-
-def float32_array(name: str, value: object) -> np.ndarray:
-    """A float32 copy of a finite floating-point numpy array; ValueError naming ``name`` otherwise."""
-    if not isinstance(value, np.ndarray):
-        raise ValueError(f"{name} must be a numpy array, got {type(value).__name__}.")
-    if not np.issubdtype(value.dtype, np.floating):
-        raise ValueError(f"{name} must be a floating-point array, got dtype {value.dtype}.")
-    arr = value.astype(np.float32)
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name} contains NaN or inf (or values beyond float32 range).")
-    return arr
-
-
-def _is_int(value: object) -> bool:
-    return isinstance(value, int | np.integer) and not isinstance(value, bool)
-
 
 @dataclass(frozen=True)
-class PolicyConfig:
+class PolicyConfig(PolicyConfigBase):
     """Structure of an SB3 SAC gSDE actor that is not carried by the weight arrays themselves.
 
-    ``activation`` is one of :data:`SUPPORTED_ACTIVATIONS`; ``clip_mean`` is the Hardtanh bound on
+    ``activation`` is one of :data:`~steady_shared.policies.base.SUPPORTED_ACTIVATIONS`;
+    ``clip_mean`` is the Hardtanh bound on
     the mean (0 disables the clip, as in SB3); ``use_expln`` / ``full_std`` are the gSDE std
     options; ``net_arch`` lists the hidden layer sizes of ``latent_pi`` (stored as a tuple so the
     config is immutable and hashable; any sequence of positive ints is accepted); ``distribution``
@@ -95,20 +80,10 @@ class PolicyConfig:
     net_arch: Sequence[int]
     distribution: str = "sde_latent"
 
-    _KEYS: ClassVar[tuple[str, ...]] = (
-        "activation",
-        "clip_mean",
-        "use_expln",
-        "full_std",
-        "net_arch",
-        "distribution",
-    )
+    _WHAT = "policy config"
 
     def __post_init__(self) -> None:
-        if not isinstance(self.activation, str) or self.activation not in SUPPORTED_ACTIVATIONS:
-            raise ValueError(
-                f"activation must be one of {', '.join(SUPPORTED_ACTIVATIONS)}; got {self.activation!r}."
-            )
+        check_activation(self.activation)
         if (
             isinstance(self.clip_mean, bool)
             or not isinstance(self.clip_mean, int | float | np.integer | np.floating)
@@ -117,101 +92,34 @@ class PolicyConfig:
         ):
             raise ValueError(f"clip_mean must be a finite number >= 0 (0 = no clip); got {self.clip_mean!r}.")
         object.__setattr__(self, "clip_mean", float(self.clip_mean))
-        for name in ("use_expln", "full_std"):
-            value = getattr(self, name)
-            if not isinstance(value, bool | np.bool_):
-                raise ValueError(f"{name} must be a bool; got {value!r}.")
-            object.__setattr__(self, name, bool(value))
-        arch = self.net_arch
-        if isinstance(arch, str | bytes) or not isinstance(arch, Sequence | np.ndarray):
-            raise ValueError(f"net_arch must be a list of positive layer sizes; got {arch!r}.")
-        sizes = list(arch)
-        for size in sizes:
-            if not _is_int(size) or size < 1:
-                raise ValueError(f"net_arch must contain positive integers; got {size!r} in {sizes!r}.")
-        object.__setattr__(self, "net_arch", tuple(int(s) for s in sizes))
+        check_bools(self, ("use_expln", "full_std"))
+        object.__setattr__(self, "net_arch", layer_sizes("net_arch", self.net_arch))
         if not isinstance(self.distribution, str) or self.distribution not in DISTRIBUTIONS:
             raise ValueError(
                 f"distribution must be one of {', '.join(DISTRIBUTIONS)}; got {self.distribution!r}."
             )
 
-    def to_dict(self) -> dict[str, str | int | float | bool | list[int]]:
-        """Plain JSON/msgpack-friendly form; :meth:`from_dict` inverts it."""
-        return {
-            "activation": self.activation,
-            "clip_mean": self.clip_mean,
-            "use_expln": self.use_expln,
-            "full_std": self.full_std,
-            "net_arch": list(self.net_arch),
-            "distribution": self.distribution,
-        }
 
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> PolicyConfig:
-        """Build a config from :meth:`to_dict`'s output; ValueError on missing, unknown or bad keys."""
-        return cls(**config_entries(d, cls._KEYS, "policy config"))
-
-
-def config_entries(d: object, keys: tuple[str, ...], what: str) -> dict[str, Any]:
-    """The entries of a config mapping received from outside, exactly `keys`: ValueError naming
-    `what` when it is not a mapping, or misses or adds a key."""
-    if not isinstance(d, Mapping):
-        raise ValueError(f"{what} must be a mapping, got {type(d).__name__}.")
-    missing = [k for k in keys if k not in d]
-    if missing:
-        raise ValueError(f"{what} is missing key(s): {', '.join(missing)}.")
-    unknown = sorted(str(k) for k in d if k not in keys)
-    if unknown:
-        raise ValueError(f"{what} has unknown key(s): {', '.join(unknown)}.")
-    return {k: d[k] for k in keys}
-
-
-def activate(name: str, x: np.ndarray, scratch: np.ndarray) -> None:
-    """Apply activation ``name`` to ``x`` in place, using ``scratch`` (same shape) as workspace.
-
-    Every formula reproduces torch's float32 result to ~1 ulp: ELU via ``expm1`` and LeakyReLU via
-    ``x * 0.01`` on the negative side, each branch computed exactly (``max(x,0) + f(min(x,0))``).
-    """
-    if name == "relu":
-        np.maximum(x, 0.0, out=x)
-    elif name == "tanh":
-        np.tanh(x, out=x)
-    elif name == "elu":
-        np.minimum(x, 0.0, out=scratch)
-        np.expm1(scratch, out=scratch)
-        np.maximum(x, 0.0, out=x)
-        x += scratch
-    elif name == "leaky_relu":
-        np.minimum(x, 0.0, out=scratch)
-        scratch *= _LEAKY_SLOPE
-        np.maximum(x, 0.0, out=x)
-        x += scratch
-    elif name == "silu":
-        np.negative(x, out=scratch)
-        np.minimum(scratch, _SILU_EXP_CAP, out=scratch)
-        np.exp(scratch, out=scratch)
-        scratch += 1.0
-        np.divide(x, scratch, out=x)
-    elif name == "gelu":
-        # numpy has no vectorised erf: math.erf per element (double precision, then float32).
-        erf = np.asarray(_ERF(x.astype(np.float64) * _SQRT_HALF), dtype=np.float64)
-        x *= (0.5 * (1.0 + erf)).astype(np.float32)
-    else:  # unreachable: PolicyConfig validates the name
-        raise ValueError(f"unsupported activation {name!r}")
-
-
-class SACActorPolicy:
+class SACActorPolicy(NumpyPolicy[PolicyConfig]):
     """SB3 SAC actor (gSDE variant) evaluated with numpy in float32.
 
     Build it with :meth:`from_arrays`.  Arrays use torch's layout: ``latent.{i}.weight`` is
     ``[net_arch[i], in]``, ``latent.{i}.bias`` is ``[net_arch[i]]``, ``mu.weight`` is
     ``[action_dim, latent_dim]``, ``mu.bias`` is ``[action_dim]`` and ``log_std`` is
-    ``[latent_dim, action_dim]`` (``[latent_dim, 1]`` when ``full_std`` is false).  The weights are
+    ``[latent_dim, action_dim]`` (``[latent_dim, 1]`` when ``full_std`` is false; ``obs_dim`` rows
+    for ``sde_obs``); the ``squashed_gaussian`` actor has ``log_std.weight`` ``[action_dim,
+    latent_dim]`` and ``log_std.bias`` ``[action_dim]`` instead.  The weights are
     copied and transposed once into contiguous float32 ``[in, out]`` matrices for the hot path.
 
     Methods accept one observation ``[obs_dim]`` or a batch ``[batch, obs_dim]``; the hot loop
     should call :meth:`act`.  An instance is not thread-safe (it reuses internal buffers).
     """
+
+    _CONFIG = PolicyConfig
+    _CONFIG_NAME = "a PolicyConfig"
+    _ARRAYS_NAME = "policy"
+    _FIRST_NET = "latent"
+    _LATENT_NAME = "latent_dim"
 
     def __init__(
         self,
@@ -221,141 +129,58 @@ class SACActorPolicy:
         action_high: np.ndarray,
     ) -> None:
         """Validate and load the arrays; prefer the equivalent :meth:`from_arrays`."""
-        if not isinstance(config, PolicyConfig):
-            raise ValueError(f"config must be a PolicyConfig, got {type(config).__name__}.")
-        if not isinstance(arrays, Mapping):
-            raise ValueError(f"arrays must be a mapping of name to array, got {type(arrays).__name__}.")
-        self._config = config
-        n_hidden = len(config.net_arch)
-        expected = [f"latent.{i}.{p}" for i in range(n_hidden) for p in ("weight", "bias")]
-        gaussian = config.distribution == "squashed_gaussian"
-        expected += ["mu.weight", "mu.bias"]
-        expected += ["log_std.weight", "log_std.bias"] if gaussian else ["log_std"]
-        missing = [k for k in expected if k not in arrays]
-        if missing:
-            raise ValueError(f"missing policy array(s): {', '.join(missing)}.")
-        unknown = sorted(str(k) for k in arrays if k not in expected)
-        if unknown:
-            raise ValueError(
-                f"unexpected policy array(s) {', '.join(unknown)} for net_arch {list(config.net_arch)}."
-            )
-        arrs = {k: self._as_float32(k, arrays[k]) for k in expected}
-
-        mu_w = arrs["mu.weight"]
-        if mu_w.ndim != 2 or mu_w.shape[0] < 1 or mu_w.shape[1] < 1:
-            raise ValueError(
-                f"mu.weight must be a non-empty 2-D [action_dim, latent_dim] array, got {mu_w.shape}."
-            )
-        action_dim = int(mu_w.shape[0])
-        if n_hidden:
-            w0 = arrs["latent.0.weight"]
-            if w0.ndim != 2 or w0.shape[1] < 1:
-                raise ValueError(f"latent.0.weight must be a 2-D [out, obs_dim] array, got shape {w0.shape}.")
-            obs_dim = int(w0.shape[1])
-        else:
-            obs_dim = int(mu_w.shape[1])
-        in_dim = obs_dim
-        for i, out_dim in enumerate(config.net_arch):
-            self._check_shape(arrs, f"latent.{i}.weight", (out_dim, in_dim))
-            self._check_shape(arrs, f"latent.{i}.bias", (out_dim,))
-            in_dim = out_dim
-        latent_dim = in_dim
-        self._check_shape(arrs, "mu.weight", (action_dim, latent_dim))
-        self._check_shape(arrs, "mu.bias", (action_dim,))
-        noise_dim = 0 if gaussian else obs_dim if config.distribution == "sde_obs" else latent_dim
-        if gaussian:
-            self._check_shape(arrs, "log_std.weight", (action_dim, latent_dim))
-            self._check_shape(arrs, "log_std.bias", (action_dim,))
-        else:
-            self._check_shape(arrs, "log_std", (noise_dim, action_dim if config.full_std else 1))
-
-        low = self._as_float32("action_low", action_low)
-        high = self._as_float32("action_high", action_high)
-        for name, bound in (("action_low", low), ("action_high", high)):
-            if bound.shape != (action_dim,):
-                raise ValueError(f"{name} has shape {bound.shape}, expected ({action_dim},) from mu.weight.")
-        if not (low < high).all():
-            raise ValueError("action_low must be strictly below action_high in every dimension.")
-
-        self._obs_dim = obs_dim
-        self._action_dim = action_dim
-        self._latent_dim = latent_dim
-        self._noise_dim = noise_dim
+        super().__init__(arrays, config, action_low, action_high)
         self._noise_from_obs = config.distribution == "sde_obs"
-        self._arrays = arrs
-        for frozen in arrs.values():
-            frozen.flags.writeable = False
-        self._activation = config.activation
-        self._clip = config.clip_mean > 0.0
-        self._clip_val = np.float32(config.clip_mean)
-        self._weights_t = [
-            np.ascontiguousarray(arrs[f"latent.{i}.weight"].T, dtype=np.float32) for i in range(n_hidden)
-        ]
-        self._biases = [arrs[f"latent.{i}.bias"].copy() for i in range(n_hidden)]
-        self._mu_wt = np.ascontiguousarray(mu_w.T, dtype=np.float32)
-        self._mu_b = arrs["mu.bias"].copy()
-        if gaussian:
-            self._log_std = np.zeros((0, 1), dtype=np.float32)
-            self._ls_wt = np.ascontiguousarray(arrs["log_std.weight"].T, dtype=np.float32)
-            self._ls_b = arrs["log_std.bias"].copy()
+        if config.clip_mean > 0.0:
+            self._clip_val = np.float32(config.clip_mean)
+        self._hidden = self._layers("latent", len(config.net_arch))
+        if config.distribution == "squashed_gaussian":
+            self._ls_wt = np.ascontiguousarray(self._arrays["log_std.weight"].T)
+            self._ls_b = self._arrays["log_std.bias"]
         else:
-            self._log_std = arrs["log_std"].copy()
-            self._ls_wt = np.zeros((latent_dim, 0), dtype=np.float32)
+            self._ls_wt = np.zeros((self._latent_dim, 0), dtype=np.float32)
             self._ls_b = np.zeros(0, dtype=np.float32)
-        self._low = low.copy()
-        self._high = high.copy()
-        self._range = (high - low).astype(np.float32)
-        for frozen in (*self._weights_t, *self._biases, self._mu_wt, self._mu_b, self._log_std, self._ls_wt):
-            frozen.flags.writeable = False
-        for frozen in (self._low, self._high, self._range):
-            frozen.flags.writeable = False
+        self._ls_wt.flags.writeable = False
         self._bufs = [np.empty(n, dtype=np.float32) for n in config.net_arch]
         self._scratch = [np.empty(n, dtype=np.float32) for n in config.net_arch]
-        self._mu_buf = np.empty(action_dim, dtype=np.float32)
-        self._noise_buf = np.empty(action_dim, dtype=np.float32)
+        self._mu_buf = np.empty(self._action_dim, dtype=np.float32)
+        self._noise_buf = np.empty(self._action_dim, dtype=np.float32)
 
-    @classmethod
-    def from_arrays(
-        cls,
-        arrays: Mapping[str, np.ndarray],
+    def _expected_names(self, config: PolicyConfig) -> list[str]:
+        names = [f"latent.{i}.{p}" for i in range(len(config.net_arch)) for p in ("weight", "bias")]
+        names += ["mu.weight", "mu.bias"]
+        gaussian = config.distribution == "squashed_gaussian"
+        return [*names, *(["log_std.weight", "log_std.bias"] if gaussian else ["log_std"])]
+
+    def _architecture(self, config: PolicyConfig) -> str:
+        return f"net_arch {list(config.net_arch)}"
+
+    def _check_nets(self, arrs: Mapping[str, np.ndarray], config: PolicyConfig, obs_dim: int) -> int:
+        return self._check_net(arrs, "latent", config.net_arch, obs_dim)
+
+    def _check_heads(
+        self,
+        arrs: Mapping[str, np.ndarray],
         config: PolicyConfig,
-        action_low: np.ndarray,
-        action_high: np.ndarray,
-    ) -> SACActorPolicy:
-        """Build a policy from exported arrays; ValueError naming the offending array on any mismatch.
+        obs_dim: int,
+        latent_dim: int,
+        action_dim: int,
+    ) -> None:
+        if config.distribution == "squashed_gaussian":
+            check_shape(arrs, "log_std.weight", (action_dim, latent_dim))
+            check_shape(arrs, "log_std.bias", (action_dim,))
+            self._noise_dim = 0
+            self._log_std = np.zeros((0, 1), dtype=np.float32)
+            return
+        self._noise_dim = obs_dim if config.distribution == "sde_obs" else latent_dim
+        check_shape(arrs, "log_std", (self._noise_dim, action_dim if config.full_std else 1))
+        self._log_std = arrs["log_std"]
 
-        Every array must be a finite floating-point numpy array (cast to float32); shapes are
-        checked against ``config.net_arch``, the observation dim (``latent.0.weight``'s columns) and
-        the action dim (``mu.weight``'s rows).  ``action_low`` / ``action_high`` must be finite,
-        of shape ``[action_dim]`` with ``low < high``.
-        """
-        return cls(arrays, config, action_low, action_high)
-
-    @staticmethod
-    def _as_float32(name: str, value: object) -> np.ndarray:
-        return float32_array(name, value)
-
-    @staticmethod
-    def _check_shape(arrs: Mapping[str, np.ndarray], name: str, shape: tuple[int, ...]) -> None:
-        if arrs[name].shape != shape:
-            raise ValueError(f"{name} has shape {arrs[name].shape}, expected {shape}.")
+    def _require_sde(self, what: str) -> None:
+        if not self._noise_dim:
+            raise ValueError(f"{what} exists only for the SDE distributions, not {self.distribution}.")
 
     # ------------------------------------------------------------------ properties
-    @property
-    def config(self) -> PolicyConfig:
-        """The structural config this policy was built with."""
-        return self._config
-
-    @property
-    def obs_dim(self) -> int:
-        """Observation size (input of the first layer)."""
-        return self._obs_dim
-
-    @property
-    def action_dim(self) -> int:
-        """Number of action dims."""
-        return self._action_dim
-
     @property
     def latent_dim(self) -> int:
         """Size of the last hidden layer (the gSDE features; ``obs_dim`` for an empty net_arch)."""
@@ -372,107 +197,24 @@ class SACActorPolicy:
         return self._config.distribution
 
     @property
-    def arrays(self) -> Mapping[str, np.ndarray]:
-        """The weights in torch layout, as given to :meth:`from_arrays` (read-only float32 arrays)."""
-        return self._arrays
-
-    @property
     def log_std(self) -> np.ndarray:
         """The (g)SDE ``log_std`` parameter (read-only float32, ``[noise_dim, action_dim or 1]``)."""
         self._require_sde("log_std")
         return self._log_std
 
-    def _require_sde(self, what: str) -> None:
-        if not self._noise_dim:
-            raise ValueError(f"{what} exists only for the SDE distributions, not {self.distribution}.")
-
-    @property
-    def action_low(self) -> np.ndarray:
-        """Lower action bounds in env units (read-only float32)."""
-        return self._low
-
-    @property
-    def action_high(self) -> np.ndarray:
-        """Upper action bounds in env units (read-only float32)."""
-        return self._high
-
-    @property
-    def sigma(self) -> np.ndarray:
-        """Std of the exploration matrix, ``[noise_dim, action_dim]`` (SB3's ``actor.get_std()``)."""
-        self._require_sde("sigma")
-        return sde_std(
-            self._log_std,
-            use_expln=self._config.use_expln,
-            full_std=self._config.full_std,
-            latent_dim=self._noise_dim,
-            action_dim=self._action_dim,
-        )
-
-    def new_noise(self, seed: int) -> GSDENoise:
-        """A :class:`GSDENoise` sized and configured for this policy, seeded with ``seed``."""
-        self._require_sde("new_noise")
-        return GSDENoise(
-            self._log_std,
-            use_expln=self._config.use_expln,
-            full_std=self._config.full_std,
-            latent_dim=self._noise_dim,
-            action_dim=self._action_dim,
-            seed=seed,
-        )
-
     # ------------------------------------------------------------------ forward pass
-    def _check_obs(self, obs: np.ndarray) -> np.ndarray:
-        x = np.asarray(obs, dtype=np.float32)
-        if x.ndim not in (1, 2) or x.shape[-1] != self._obs_dim:
-            raise ValueError(
-                f"observation has shape {x.shape}, expected ({self._obs_dim},) or (batch, {self._obs_dim})."
-            )
-        if not np.isfinite(x).all():
-            raise ValueError("observation contains NaN or inf.")
-        return x
-
-    def _check_theta(self, exploration_matrix: np.ndarray) -> np.ndarray:
-        self._require_sde("an exploration matrix")
-        theta = np.asarray(exploration_matrix, dtype=np.float32)
-        if theta.shape != (self._noise_dim, self._action_dim):
-            raise ValueError(
-                f"exploration matrix has shape {theta.shape}, "
-                f"expected ({self._noise_dim}, {self._action_dim})."
-            )
-        return theta
-
-    def _latent_batch(self, x: np.ndarray) -> np.ndarray:
-        h = x
-        for wt, b in zip(self._weights_t, self._biases, strict=True):
-            h = h @ wt
-            h += b
-            activate(self._activation, h, np.empty_like(h))
-        return h
-
     def _latent_single(self, x: np.ndarray) -> np.ndarray:
         h = x
-        for wt, b, buf, scratch in zip(self._weights_t, self._biases, self._bufs, self._scratch, strict=True):
+        for (wt, b), buf, scratch in zip(self._hidden, self._bufs, self._scratch, strict=True):
             np.dot(h, wt, out=buf)
             buf += b
-            activate(self._activation, buf, scratch)
+            activate(self._config.activation, buf, scratch)
             h = buf
         return h
 
-    def _mean(self, latent: np.ndarray, out: np.ndarray | None) -> np.ndarray:
-        mu = latent @ self._mu_wt if out is None else np.dot(latent, self._mu_wt, out=out)
-        mu += self._mu_b
-        if self._clip:
-            # Hardtanh; two ufuncs are much cheaper than np.clip's Python-level wrapper.
-            np.maximum(mu, -self._clip_val, out=mu)
-            np.minimum(mu, self._clip_val, out=mu)
-        return mu
-
     def _squash_rescale(self, pre_tanh: np.ndarray) -> np.ndarray:
         np.tanh(pre_tanh, out=pre_tanh)
-        action = pre_tanh + np.float32(1.0)
-        action *= np.float32(0.5)
-        action *= self._range
-        action += self._low
+        action = self._rescale(pre_tanh)
         if not np.isfinite(action).all():
             raise ValueError("policy produced a non-finite action (non-finite exploration matrix?).")
         return action
@@ -482,7 +224,7 @@ class SACActorPolicy:
         x = self._check_obs(obs)
         if x.ndim == 1:
             return self._latent_single(x).copy()
-        return self._latent_batch(x) if self._weights_t else x.copy()
+        return self._mlp(x, self._hidden) if self._hidden else x.copy()
 
     def mean_actions(self, latent: np.ndarray) -> np.ndarray:
         """Pre-tanh mean ``mu`` from a latent (SB3's ``actor.mu``, Hardtanh-clipped when clip_mean > 0)."""
@@ -492,7 +234,7 @@ class SACActorPolicy:
                 f"latent has shape {lat.shape}, "
                 f"expected ({self._latent_dim},) or (batch, {self._latent_dim})."
             )
-        return self._mean(lat, None)
+        return self._mean(lat)
 
     def act(self, obs: np.ndarray, exploration_matrix: np.ndarray | None = None) -> np.ndarray:
         """Env-unit action for ``obs``: ``rescale(tanh(mu + latent @ theta))``, or ``rescale(tanh(mu))``.
@@ -510,8 +252,8 @@ class SACActorPolicy:
             if theta is not None:
                 mu += np.dot(x if self._noise_from_obs else h, theta, out=self._noise_buf)
         else:
-            h = self._latent_batch(x)
-            mu = self._mean(h, None)
+            h = self._mlp(x, self._hidden)
+            mu = self._mean(h)
             if theta is not None:
                 mu += (x if self._noise_from_obs else h) @ theta
         return self._squash_rescale(mu)
@@ -525,8 +267,8 @@ class SACActorPolicy:
         if self.distribution != "squashed_gaussian":
             raise ValueError(f"mean_std needs the squashed_gaussian distribution, not {self.distribution}.")
         x = self._check_obs(obs)
-        h = self._latent_single(x).copy() if x.ndim == 1 else self._latent_batch(x)
-        mu = self._mean(h, None)
+        h = self._latent_single(x).copy() if x.ndim == 1 else self._mlp(x, self._hidden)
+        mu = self._mean(h)
         log_std = h @ self._ls_wt
         log_std += self._ls_b
         np.clip(log_std, LOG_STD_MIN, LOG_STD_MAX, out=log_std)

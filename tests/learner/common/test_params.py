@@ -6,8 +6,9 @@ from pathlib import Path
 import pytest
 import torch.nn as nn
 from steady_learner.common import params as learner_params
-from steady_learner.common.params import ParamsError, SACParams, load_given, load_params
+from steady_learner.common.params import ParamsError, load_given, load_params, sb3_kwargs, sb3_policy_kwargs
 from steady_shared.params import sac as hyperparams
+from steady_shared.params.sac import SACParams
 from steady_shared.protocol.codec import encode
 from steady_shared.protocol.messages import LearnerStatus
 
@@ -28,7 +29,7 @@ def test_zoo_entry_with_schedule_policy_kwargs_and_episodic_train_freq() -> None
             ),
         }
     )
-    kwargs = params.sb3_kwargs()
+    kwargs = sb3_kwargs(params)
     assert kwargs["learning_rate"](0.5) == pytest.approx(0.5 * 7.3e-4)
     assert kwargs["train_freq"] == (1, "episode")
     assert kwargs["policy_kwargs"] == {
@@ -81,7 +82,7 @@ def test_load_params_picks_the_env_entry_and_applies_overrides(tmp_path: Path) -
         100_000,
     )
     assert type(params.buffer_size) is int
-    assert params.sb3_policy_kwargs() == {"net_arch": [16]}
+    assert sb3_policy_kwargs(params.policy_kwargs) == {"net_arch": [16]}
     assert load_given(str(path), ["use_sde=false"], env_id="Other-v0") == {"tau": 0.5, "use_sde": False}
     with pytest.raises(ParamsError, match="key=value"):
         load_params(None, ["batch_size"])

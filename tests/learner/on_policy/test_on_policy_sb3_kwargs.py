@@ -12,8 +12,11 @@ import gymnasium as gym
 import pytest
 import torch
 from stable_baselines3 import A2C, PPO
-from steady_learner.common.params import A2CParams, ParamsError, PPOParams, SACParams, load_params_for
+from steady_learner.common.params import ParamsError, load_params_for, sb3_kwargs
 from steady_learner.on_policy.export import export_actor_critic
+from steady_shared.exploration.strategies import Exploration
+from steady_shared.params.on_policy import A2CParams, PPOParams
+from steady_shared.params.sac import SACParams
 
 ROOT = Path(__file__).resolve().parents[3]
 ZOO = Path(str(distribution("rl_zoo3").locate_file("rl_zoo3/hyperparams")))
@@ -32,7 +35,7 @@ def build(algorithm: str, params: PPOParams | A2CParams) -> PPO | A2C:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # SB3's truncated-minibatch advice for one env
         return SB3[algorithm](
-            "MlpPolicy", gym.make("Pendulum-v1"), seed=0, device="cpu", **params.sb3_kwargs()
+            "MlpPolicy", gym.make("Pendulum-v1"), seed=0, device="cpu", **sb3_kwargs(params)
         )
 
 
@@ -48,7 +51,7 @@ def test_pendulum_entries_build_sb3_as_the_zoo_does(algorithm: str, path: str) -
     file = ZOO / f"{algorithm}.yml" if path == "zoo" else ROOT / "configs" / f"{algorithm}.yml"
     params = on_policy(algorithm, file, [], "Pendulum-v1")
     assert type(params) is {"ppo": PPOParams, "a2c": A2CParams}[algorithm]
-    kwargs = params.sb3_kwargs()
+    kwargs = sb3_kwargs(params)
     assert not {"n_envs", "n_timesteps", "normalize", "policy"} & set(kwargs)
     model = build(algorithm, params)
     assert (model.n_steps, model.gamma, model.use_sde, model.sde_sample_freq) == (
@@ -126,3 +129,14 @@ def test_load_params_for_dispatches_and_names_what_is_wrong(tmp_path: Path) -> N
         load_params_for("dqn", str(path), [], "Pendulum-v1")
     with pytest.raises(ParamsError, match="has no entry 'Hopper-v4'"):
         load_params_for("ppo", str(path), [], "Hopper-v4")
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "a2c"])
+def test_on_policy_kwargs_refuse_an_exploration_strategy(algorithm: str) -> None:
+    """SAC's strategy decides use_sde; PPO's and A2C's hyperparameters do, so one given is an error."""
+    params = on_policy(algorithm, None, ["use_sde=true", "sde_sample_freq=4"])
+    assert sb3_kwargs(params)["sde_sample_freq"] == 4
+    with pytest.raises(ValueError, match="not from an exploration strategy"):
+        sb3_kwargs(params, Exploration.parse("gsde", {}, sde_sample_freq=8))
+    sac = load_params_for("sac", None, ["use_sde=false"])
+    assert sb3_kwargs(sac, Exploration.parse("gsde", {}, sde_sample_freq=8))["sde_sample_freq"] == 8

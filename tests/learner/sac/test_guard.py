@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from steady_learner.common.params import SACParams
 from steady_learner.sac.guard import TrainingGuard
 from steady_learner.sac.model import build_sac
 from steady_shared.exploration.strategies import Exploration
+from steady_shared.params.sac import SACParams
 from steady_shared.protocol.messages import BoxSpace
 
 

@@ -6,11 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from steady_learner.common.params import SACParams
 from steady_learner.common.running_normalization import FILE
 from steady_learner.sac.algorithm import SACAlgorithm
 from steady_learner.settings import LearnerSettings
 from steady_shared.exploration.strategies import Exploration
+from steady_shared.params.sac import SACParams
 from steady_shared.policies.obs_normalization import MEAN, VAR, split_normalization
 from steady_shared.protocol.messages import BoxSpace, TransitionBatch
 from steady_shared.zenoh.session import ZenohSettings

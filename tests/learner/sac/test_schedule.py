@@ -9,8 +9,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3 import SAC
-from steady_learner.common.params import SACParams
 from steady_learner.sac.schedule import UpdateSchedule
+from steady_shared.params.sac import SACParams
 
 LENGTHS = [7, 13, 5, 9, 11, 3, 8, 6, 12, 4] * 6
 """Episode lengths of the test stream (varied, so per-episode and per-step rollouts differ)."""

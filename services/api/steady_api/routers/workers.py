@@ -207,22 +207,7 @@ def _claim(db: Session, run: models.Run, spec: RunSpec, actor_id: str | None, ro
     name = actor_id or f"worker-{slot}"
     if actor_id is None and any(w.actor_id == name for w in workers):
         name = f"worker-{slot}-{secrets.token_hex(2)}"
-    worker = models.Worker(
-        run_id=run.id,
-        slot=slot,
-        actor_id=name,
-        role="train",
-        noise_seed=run_slot_seed(spec, slot),
-        noise_resamples=0,
-        reseeds=0,
-        registered=True,
-        online=False,
-        steps=0,
-        episodes=0,
-    )
-    db.add(worker)
-    db.commit()
-    return worker
+    return _add_worker(db, run, slot=slot, actor_id=name, role="train", noise_seed=run_slot_seed(spec, slot))
 
 
 def _claim_evaluator(
@@ -241,12 +226,20 @@ def _claim_evaluator(
         )
     ids = {w.actor_id for w in workers}
     name = actor_id or next(f"eval-{n}" for n in range(len(workers) + 1) if f"eval-{n}" not in ids)
+    slot = max([spec.workers - 1, *(w.slot for w in workers)]) + 1
+    return _add_worker(db, run, slot=slot, actor_id=name, role="eval", noise_seed=0)
+
+
+def _add_worker(
+    db: Session, run: models.Run, *, slot: int, actor_id: str, role: str, noise_seed: int
+) -> models.Worker:
+    """Store a newly registered worker (no steps, episodes or resamples yet) and commit."""
     worker = models.Worker(
         run_id=run.id,
-        slot=max([spec.workers - 1, *(w.slot for w in workers)]) + 1,
-        actor_id=name,
-        role="eval",
-        noise_seed=0,
+        slot=slot,
+        actor_id=actor_id,
+        role=role,
+        noise_seed=noise_seed,
         noise_resamples=0,
         reseeds=0,
         registered=True,

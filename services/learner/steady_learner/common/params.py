@@ -1,7 +1,8 @@
-"""SAC, PPO and A2C hyperparameters for SB3: the shared declarations (`steady_shared.params.sac`,
-`steady_shared.params.on_policy`) plus what only the learner needs, the conversion to
-`stable_baselines3.SAC` / `PPO` / `A2C` keyword arguments (activation classes, linear schedules) and
-reading them from a Zoo file with overrides.
+"""SAC, PPO and A2C hyperparameters for SB3: what only the learner needs on top of the shared
+declarations (`steady_shared.params.sac.SACParams`, `steady_shared.params.on_policy.PPOParams` /
+`A2CParams`, the one class of each name), the conversion to `stable_baselines3.SAC` / `PPO` / `A2C`
+keyword arguments (`sb3_kwargs`: activation classes, linear schedules) and reading them from a Zoo
+file with overrides.
 
 Every rule about names, types and ranges lives in `steady_shared`, which the api and the CLI use too;
 nothing here re-checks a value. `n_timesteps` (the budget), `n_envs` (the workers) and `normalize`
@@ -15,21 +16,20 @@ from typing import Any
 
 import torch.nn as nn
 from steady_shared.exploration.strategies import Exploration
-from steady_shared.params import on_policy as on_policy_params
-from steady_shared.params import sac as hyperparams
 from steady_shared.params.by_algorithm import params_class
-from steady_shared.params.sac import HyperparamError
+from steady_shared.params.on_policy import A2CParams, OnPolicyParams, PPOParams
+from steady_shared.params.sac import HyperparamError, SACParams, parse_hyperparams
 from steady_shared.params.zoo_file import load_raw
 
 __all__ = [
     "ACTIVATIONS",
-    "A2CParams",
-    "PPOParams",
     "ParamsError",
-    "SACParams",
     "load_given",
     "load_params",
     "load_params_for",
+    "sb3_kwargs",
+    "sb3_policy_kwargs",
+    "sb3_schedule",
 ]
 
 ParamsError = HyperparamError
@@ -66,40 +66,29 @@ def sb3_policy_kwargs(typed: dict[str, Any]) -> dict[str, Any]:
     return kwargs
 
 
-class SACParams(hyperparams.SACParams):
-    """The shared SACParams (already validated and typed) with its SB3 form."""
-
-    def sb3_policy_kwargs(self) -> dict[str, Any]:
-        """policy_kwargs ready for SB3 (activation names turned into classes)."""
-        return sb3_policy_kwargs(self.policy_kwargs)
-
-    def sb3_kwargs(self, exploration: Exploration | None = None) -> dict[str, Any]:
-        """Keyword arguments for `stable_baselines3.SAC` (everything but policy and env).
-
-        The exploration strategy decides `use_sde` (gSDE and SDE strategies train an SDE policy, all
-        others SAC's unstructured one) and `sde_sample_freq`; without one, the hyperparameters do."""
-        use_sde = exploration.use_sde if exploration is not None else self.use_sde
-        freq = exploration.sample_freq if exploration is not None and use_sde else self.sde_sample_freq
-        return {
-            "learning_rate": sb3_schedule(self.learning_rate),
-            "buffer_size": self.buffer_size,
-            "learning_starts": self.learning_starts,
-            "batch_size": self.batch_size,
-            "tau": self.tau,
-            "gamma": self.gamma,
-            "train_freq": self.train_every(),
-            "gradient_steps": self.gradient_steps,
-            "ent_coef": self.ent_coef,
-            "target_update_interval": self.target_update_interval,
-            "target_entropy": self.target_entropy,
-            "use_sde": use_sde,
-            "sde_sample_freq": freq if use_sde else -1,
-            "use_sde_at_warmup": self.use_sde_at_warmup and use_sde,
-            "policy_kwargs": self.sb3_policy_kwargs(),
-        }
+def _sac_kwargs(params: SACParams, exploration: Exploration | None) -> dict[str, Any]:
+    use_sde = exploration.use_sde if exploration is not None else params.use_sde
+    freq = exploration.sample_freq if exploration is not None and use_sde else params.sde_sample_freq
+    return {
+        "learning_rate": sb3_schedule(params.learning_rate),
+        "buffer_size": params.buffer_size,
+        "learning_starts": params.learning_starts,
+        "batch_size": params.batch_size,
+        "tau": params.tau,
+        "gamma": params.gamma,
+        "train_freq": params.train_every(),
+        "gradient_steps": params.gradient_steps,
+        "ent_coef": params.ent_coef,
+        "target_update_interval": params.target_update_interval,
+        "target_entropy": params.target_entropy,
+        "use_sde": use_sde,
+        "sde_sample_freq": freq if use_sde else -1,
+        "use_sde_at_warmup": params.use_sde_at_warmup and use_sde,
+        "policy_kwargs": sb3_policy_kwargs(params.policy_kwargs),
+    }
 
 
-def _on_policy_kwargs(params: on_policy_params.OnPolicyParams) -> dict[str, Any]:
+def _on_policy_kwargs(params: OnPolicyParams) -> dict[str, Any]:
     return {
         "learning_rate": sb3_schedule(params.learning_rate),
         "n_steps": params.n_steps,
@@ -116,36 +105,35 @@ def _on_policy_kwargs(params: on_policy_params.OnPolicyParams) -> dict[str, Any]
     }
 
 
-class PPOParams(on_policy_params.PPOParams):
-    """The shared PPOParams (already validated and typed) with its SB3 form."""
+def sb3_kwargs(
+    params: SACParams | PPOParams | A2CParams, exploration: Exploration | None = None
+) -> dict[str, Any]:
+    """Keyword arguments for the SB3 class of `params`' algorithm, `stable_baselines3.SAC`, `PPO` or
+    `A2C` (everything but policy and env).
 
-    def sb3_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments for `stable_baselines3.PPO` (everything but policy and env)."""
-        vf = self.clip_range_vf
+    For SAC the exploration strategy decides `use_sde` (gSDE and SDE strategies train an SDE policy,
+    all others SAC's unstructured one) and `sde_sample_freq`; without one, the hyperparameters do.
+    PPO and A2C explore with their policy's own distribution, which their hyperparameters choose: an
+    `exploration` there is a ValueError."""
+    if isinstance(params, SACParams):
+        return _sac_kwargs(params, exploration)
+    if exploration is not None:
+        raise ValueError(
+            f"{type(params).__name__}: PPO and A2C take use_sde and sde_sample_freq from their "
+            "hyperparameters, not from an exploration strategy"
+        )
+    if isinstance(params, PPOParams):
+        vf = params.clip_range_vf
         return {
-            **_on_policy_kwargs(self),
-            "batch_size": self.batch_size,
-            "n_epochs": self.n_epochs,
-            "clip_range": sb3_schedule(self.clip_range),
+            **_on_policy_kwargs(params),
+            "batch_size": params.batch_size,
+            "n_epochs": params.n_epochs,
+            "clip_range": sb3_schedule(params.clip_range),
             "clip_range_vf": None if vf is None else sb3_schedule(vf),
-            "target_kl": self.target_kl,
+            "target_kl": params.target_kl,
         }
-
-
-class A2CParams(on_policy_params.A2CParams):
-    """The shared A2CParams (already validated and typed) with its SB3 form."""
-
-    def sb3_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments for `stable_baselines3.A2C` (everything but policy and env)."""
-        optimizer = {"use_rms_prop": self.use_rms_prop, "rms_prop_eps": self.rms_prop_eps}
-        return {**_on_policy_kwargs(self), **optimizer}
-
-
-_LEARNER_CLASSES: dict[str, type[SACParams] | type[PPOParams] | type[A2CParams]] = {
-    "sac": SACParams,
-    "ppo": PPOParams,
-    "a2c": A2CParams,
-}
+    optimizer = {"use_rms_prop": params.use_rms_prop, "rms_prop_eps": params.rms_prop_eps}
+    return {**_on_policy_kwargs(params), **optimizer}
 
 
 def load_params_for(
@@ -153,13 +141,12 @@ def load_params_for(
 ) -> SACParams | PPOParams | A2CParams:
     """`algorithm`'s params ("sac", "ppo" or "a2c") from a YAML file (a bare mapping or a Zoo file keyed
     by env id) with `key=value` overrides on top; HyperparamError naming the first bad key."""
-    params_class(algorithm)  # an unknown algorithm is named as such
-    return _LEARNER_CLASSES[algorithm].from_zoo(load_raw(path, overrides, env_id))
+    return params_class(algorithm).from_zoo(load_raw(path, overrides, env_id))
 
 
 def load_given(path: str | None, overrides: list[str], env_id: str | None = None) -> dict[str, Any]:
     """The hyperparameters a YAML file entry and `key=value` overrides give, typed and checked."""
-    return hyperparams.parse_hyperparams(load_raw(path, overrides, env_id))
+    return parse_hyperparams(load_raw(path, overrides, env_id))
 
 
 def load_params(path: str | None, overrides: list[str], env_id: str | None = None) -> SACParams:

@@ -9,7 +9,7 @@ import torch.nn as nn
 
 
 def activation_name(module: nn.Module) -> str:
-    """Name (as in :data:`steady_shared.policies.sac_actor.SUPPORTED_ACTIVATIONS`) of a torch
+    """Name (as in :data:`steady_shared.policies.base.SUPPORTED_ACTIVATIONS`) of a torch
     activation module.
 
     Only the exact classes with the parameters the numpy policy implements are accepted:

@@ -12,11 +12,11 @@ from typing import Any
 import numpy as np
 from stable_baselines3 import SAC
 from steady_shared.exploration.strategies import Exploration
+from steady_shared.params.sac import SACParams
 from steady_shared.protocol.messages import BoxSpace, TransitionBatch
 
 from steady_learner import checkpoint
 from steady_learner.algorithm import Algorithm
-from steady_learner.common.params import SACParams
 from steady_learner.common.running_normalization import RunningNormalization, from_spec
 from steady_learner.common.sb3_setup import prepare_model
 from steady_learner.sac.episode_steps import EpisodeSteps

@@ -7,9 +7,10 @@ from pathlib import Path
 import gymnasium as gym
 from stable_baselines3 import SAC
 from steady_shared.exploration.strategies import Exploration
+from steady_shared.params.sac import SACParams
 from steady_shared.protocol.messages import BoxSpace
 
-from steady_learner.common.params import SACParams
+from steady_learner.common.params import sb3_kwargs
 from steady_learner.common.spaces import spaces_env
 from steady_learner.sac.sde_obs import ObsSDESACPolicy
 
@@ -36,7 +37,7 @@ def build_sac(
         tensorboard_log=str(tensorboard_log) if tensorboard_log else None,
         device=device,
         verbose=0,
-        **params.sb3_kwargs(exploration),
+        **sb3_kwargs(params, exploration),
     )
 
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from steady_learner.common.params import SACParams
+from steady_shared.params.sac import SACParams
 
 
 @dataclass
