@@ -257,3 +257,100 @@ def test_take_round_without_open_round_raises() -> None:
     c = FragmentCollector(rollout_steps=4, n_workers=1)
     with pytest.raises(RuntimeError, match="no round"):
         c.take_round()
+
+
+def test_partial_fragment_at_the_deadline_is_counted_dropped() -> None:
+    c = collector(n_workers=2, min_workers=1, timeout=1.0)
+    rollout(c, "w0", 0, now=0.0)
+    c.add(batch("w1", 0, n=3), 0.5)  # 3 of 8 transitions when the deadline passes
+    assert c.round_ready(1.0)
+    assert c.held_transitions() == {"w0": STEPS, "w1": 3}
+    r = c.take_round()
+    assert [f.actor_id for f in r.fragments] == ["w0"]
+    assert c.counters["rollout/dropped_transitions"] == 3
+    assert c.counters["worker/w1/dropped"] == 3 and c.counters["worker/w0/dropped"] == 0
+    assert c.held_transitions() == {}
+    c.open_round(1)
+    c.add(batch("w1", 1, first=3.0), 2.0)  # the rest of that rollout, late: stale, not dropped
+    assert c.counters["rollout/stale"] == 4 and c.counters["rollout/dropped_transitions"] == 3
+
+
+def test_every_dropped_fragment_counts_its_transitions() -> None:
+    c = collector(n_workers=2)
+    c.add(batch("w0", 0), 0.0)
+    c.add(batch("w0", 2), 0.0)  # a gap: the 4 held and these 4 are dropped
+    c.add(batch("w0", 3), 0.0)  # the rest of that rollout: ignored, counted too
+    assert c.counters["rollout/incomplete"] == 1 and c.counters["rollout/dropped_transitions"] == 12
+    c.add(batch("w1", 0, n=6), 0.0)
+    c.add(batch("w1", 1, n=6), 0.0)  # 12 > 8: oversized, all 12 dropped
+    assert c.counters["rollout/oversized"] == 1 and c.counters["rollout/dropped_transitions"] == 24
+    c.add(batch("w2", 0, incarnation=1), 0.0)
+    c.add(batch("w2", 0, incarnation=2), 0.0)  # a restart: the old open fragment goes, the new one stays
+    assert c.counters["rollout/dropped_transitions"] == 28 and c.held_transitions()["w2"] == 4
+    assert c.counters["worker/w0/dropped"] == 12 and c.counters["worker/w1/dropped"] == 12
+    assert c.counters["worker/w2/dropped"] == 4
+
+
+def test_surplus_and_refused_fragments_count_their_transitions() -> None:
+    c = collector(n_workers=1)
+    rollout(c, "w0", 0)
+    rollout(c, "w1", 0)  # a second complete fragment: surplus at take_round
+    for i in range(SPARE_FRAGMENTS - 1):
+        c.add(batch(f"x{i}", 0, n=1), 0.0)  # open, partial
+    c.add(batch("late", 0, n=2), 0.0)  # beyond n_workers + SPARE_FRAGMENTS: refused
+    c.add(batch("late", 1, n=2), 0.0)  # the rest of the refused rollout
+    assert c.counters["rollout/refused"] == 1 and c.counters["rollout/dropped_transitions"] == 4
+    c.take_round()
+    assert c.counters["rollout/surplus"] == 1
+    assert c.counters["rollout/dropped_transitions"] == 4 + STEPS + (SPARE_FRAGMENTS - 1)
+
+
+def test_every_transition_is_trained_stale_dropped_or_held() -> None:
+    """Random traffic (gaps, restarts, other versions, oversized and partial rollouts, rounds taken at
+    random deadlines): per worker and in all, what was added equals what was trained on plus stale
+    plus dropped plus still held."""
+    rng = np.random.default_rng(7)
+    c = collector(n_workers=3, min_workers=1, timeout=2.0)
+    actors = [f"w{i}" for i in range(5)]
+    seq = dict.fromkeys(actors, 0)
+    incarnation = dict.fromkeys(actors, 1)
+    added = dict.fromkeys(actors, 0)
+    trained = dict.fromkeys(actors, 0)
+    version, now = 0, 0.0
+    for _ in range(4000):
+        now += float(rng.uniform(0.0, 0.2))
+        actor = actors[int(rng.integers(len(actors)))]
+        roll = rng.random()
+        if roll < 0.03:
+            incarnation[actor] += 1
+            seq[actor] = 0
+        elif roll < 0.06:
+            seq[actor] += 1  # a lost batch
+        n = int(rng.integers(1, 6))
+        v = version if rng.random() < 0.9 else version - int(rng.integers(1, 3))
+        c.add(batch(actor, seq[actor], v, n, incarnation=incarnation[actor]), now)
+        added[actor] += n
+        seq[actor] += 1
+        if c.version is not None and c.round_ready(now):
+            for fragment in c.take_round().fragments:
+                trained[fragment.actor_id] += fragment.size
+        if c.version is None and rng.random() < 0.3:
+            version += 1
+            c.open_round(version)
+    held = c.held_transitions()
+    assert c.counters["rollout/dropped_transitions"] > 0 and c.counters["rollout/stale"] > 0
+    assert sum(trained.values()) > 0
+    for actor in actors:
+        counted = (
+            trained[actor]
+            + c.counters[f"worker/{actor}/stale"]
+            + c.counters[f"worker/{actor}/dropped"]
+            + held.get(actor, 0)
+        )
+        assert counted == added[actor], actor
+    assert sum(added.values()) == (
+        sum(trained.values())
+        + c.counters["rollout/stale"]
+        + c.counters["rollout/dropped_transitions"]
+        + sum(held.values())
+    )

@@ -10,10 +10,10 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-from steady_learner.common.params import A2CParams, PPOParams
 from steady_learner.on_policy.algorithm import OnPolicyAlgorithm
 from steady_learner.settings import LearnerSettings
 from steady_shared.exploration.strategies import Exploration
+from steady_shared.params.on_policy import A2CParams, PPOParams
 from steady_shared.policies.actor_critic import ActorCriticConfig, ActorCriticPolicy
 from steady_shared.policies.obs_normalization import split_normalization
 from steady_shared.protocol.messages import BoxSpace, TransitionBatch
@@ -162,6 +162,42 @@ def test_stragglers_left_out_at_the_deadline_with_min_workers(tmp_path: Path) ->
     assert counters["rollout/stragglers"] == 2
     assert algorithm.metrics()["rollout/last_round_stragglers"] == 2
     assert algorithm.metrics()["rollout/last_round_s"] == 15.0  # published at 0, trained at 15
+
+
+def test_partial_fragment_of_a_round_trained_at_the_deadline_is_counted(tmp_path: Path) -> None:
+    clock = Clock()
+    algorithm, counters = make(tmp_path, n_envs=2, min_workers=1, timeout=5.0, clock=clock)
+    algorithm.build(OBS, ACT)
+    publish(algorithm, 0)
+    algorithm.add(batch("w0", 0, 0), 0)
+    algorithm.add(batch("w1", 0, 0, n=3), 1)  # w1 is 3 transitions into its rollout
+    assert algorithm.metrics()["rollout/held_transitions"] == STEPS + 3
+    assert algorithm.train(5.0)  # the deadline: trained on w0 alone
+    assert algorithm.num_timesteps == STEPS
+    assert counters["rollout/dropped_transitions"] == 3 and counters["worker/w1/dropped"] == 3
+    assert counters["worker/w0/dropped"] == 0 and algorithm.metrics()["rollout/held_transitions"] == 0
+    publish(algorithm, 1)
+    algorithm.add(batch("w1", 1, 0, n=STEPS - 3), 2)  # the rest of w1's rollout of v0 arrives late
+    assert counters["rollout/stale"] == STEPS - 3
+    # every transition received is trained on, stale or dropped
+    assert algorithm.num_timesteps + counters["rollout/stale"] + counters["rollout/dropped_transitions"] == (
+        2 * STEPS
+    )
+
+
+def test_transitions_held_at_a_checkpoint_are_counted_dropped_after_a_restart(tmp_path: Path) -> None:
+    algorithm, _ = make(tmp_path)
+    algorithm.build(OBS, ACT)
+    publish(algorithm, 0)
+    algorithm.add(batch("w0", 0, 0), 0)
+    algorithm.add(batch("w1", 0, 0, n=3), 1)
+    state = algorithm.save(tmp_path / "ckpt")
+    assert state["held_transitions"] == {"w0": STEPS, "w1": 3}
+
+    again, counters = make(tmp_path)
+    again.restore(tmp_path / "ckpt", OBS, ACT, state, algorithm.num_timesteps)
+    assert counters["rollout/dropped_transitions"] == STEPS + 3
+    assert counters["worker/w0/dropped"] == STEPS and counters["worker/w1/dropped"] == 3
 
 
 def test_budget_ends_after_the_round_that_reaches_it(tmp_path: Path) -> None:

@@ -17,9 +17,11 @@ observations are normalized with the frozen statistics shipped with v (those the
 its rewards step by step with the running return statistics; then the observation statistics are
 updated with the round's raw observations and frozen again for v+1.
 
-A checkpoint holds the model zip, the normalization state and each worker's last episode flag. A
-restarted learner publishes its weights as a new version: fragments of earlier versions (including
-those replayed from the write-ahead log) are stale.
+A checkpoint holds the model zip, the normalization state, each worker's last episode flag and the
+transitions the collector held then. A restarted learner counts those in
+``rollout/dropped_transitions`` (their batches are behind the checkpoint, never replayed) and publishes
+its weights as a new version: fragments of earlier versions (including those replayed from the
+write-ahead log) are stale.
 """
 
 from __future__ import annotations
@@ -36,11 +38,12 @@ import numpy as np
 from stable_baselines3 import A2C, PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 from steady_shared.exploration.strategies import Exploration
+from steady_shared.params.on_policy import A2CParams, PPOParams
 from steady_shared.protocol.messages import BoxSpace, TransitionBatch
 
 from steady_learner import checkpoint
 from steady_learner.algorithm import Algorithm
-from steady_learner.common.params import A2CParams, PPOParams
+from steady_learner.common.params import sb3_kwargs
 from steady_learner.common.running_normalization import RunningNormalization
 from steady_learner.common.sb3_setup import prepare_model
 from steady_learner.common.spaces import spaces_env
@@ -164,7 +167,7 @@ class OnPolicyAlgorithm(Algorithm):
             seed=self.settings.seed,
             device=self.settings.device,
             verbose=0,
-            **self.params.sb3_kwargs(),
+            **sb3_kwargs(self.params),
         )
         export_actor_critic(model)  # refuse at once what the robots' numpy policy cannot reproduce
         self._normalization = self._make_normalization(observation_space)
@@ -207,11 +210,13 @@ class OnPolicyAlgorithm(Algorithm):
         if normalization is not None:
             normalization.load(directory)
         self.collector.restore(state.get("episode_flags", {}))
+        self.collector.count_lost(state.get("held_transitions", {}))
         self._rounds = int(state.get("rounds", 0))
         self._incarnations = {str(a): int(i) for a, i in state.get("incarnations", {}).items()}
         self._num_timesteps = num_timesteps
         self._normalization = normalization
         self._install(model)
+        self._forward_counters()
         log.info("restored %s at %d steps after %d rounds", self.name.upper(), num_timesteps, self._rounds)
 
     def save(self, directory: Path) -> dict[str, Any]:
@@ -223,6 +228,7 @@ class OnPolicyAlgorithm(Algorithm):
             "episode_flags": self.collector.state(),
             "rounds": self._rounds,
             "incarnations": dict(self._incarnations),
+            "held_transitions": self.collector.held_transitions(),
         }
 
     # -- data and training -----------------------------------------------------------------------
@@ -315,4 +321,5 @@ class OnPolicyAlgorithm(Algorithm):
             **self._train_metrics,
             "rollout/complete_workers": float(len(self.collector.complete_workers()) if waiting else 0),
             "rollout/open_fragments": float(self.collector.open_fragments()),
+            "rollout/held_transitions": float(sum(self.collector.held_transitions().values())),
         }

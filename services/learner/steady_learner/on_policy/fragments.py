@@ -17,10 +17,18 @@ open fragment per actor, for the current version only, and decides when a round 
 - at most ``n_workers + SPARE_FRAGMENTS`` fragments are open at once; a batch that would open one more
   is dropped (``rollout/refused`` += 1), so no actor can grow the collector without bound.
 
+Those fragment counters count events; ``rollout/dropped_transitions`` counts the transitions of the
+current version they cost: every transition of a batch of the current version that will never be
+trained on, at the moment that is decided (its fragment dropped as incomplete or oversized, its batch
+refused or ignored as the rest of a dropped rollout, its fragment still open or surplus when the round
+is taken). So every transition `add` received is trained on (a `Round`), in ``rollout/stale``, in
+``rollout/dropped_transitions``, or still held (`held_transitions`).
+
 Per worker (for the api's workers listing), for at most ``MAX_COUNTED_WORKERS`` actor ids:
 ``worker/{actor}/fragments`` (its fragments trained on), ``worker/{actor}/stale`` (its transitions of
-another version) and ``worker/{actor}/stragglers`` (rounds trained without a fragment of a worker
-that has sent batches in this run).
+another version), ``worker/{actor}/dropped`` (its share of ``rollout/dropped_transitions``) and
+``worker/{actor}/stragglers`` (rounds trained without a fragment of a worker that has sent batches in
+this run).
 
 Time is passed in (``now``, seconds on any monotonic clock); nothing here sleeps or reads a clock.
 Batches reach it already in sequence per actor (`ingest.Ingest` refuses duplicates and implausible
@@ -33,6 +41,7 @@ from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
+from steady_shared.params.run import ROLLOUT_TIMEOUT_S
 from steady_shared.protocol.messages import TransitionBatch
 
 __all__ = ["SPARE_FRAGMENTS", "Fragment", "FragmentCollector", "Round"]
@@ -44,7 +53,7 @@ is still open, a spare worker)."""
 MAX_REMEMBERED_WORKERS = 1024
 """Most actor ids whose last episode flag is remembered (the ingest admits at most 256)."""
 
-WORKER_COUNTERS = ("fragments", "stragglers", "stale")
+WORKER_COUNTERS = ("fragments", "stragglers", "stale", "dropped")
 """Per-worker counters, named ``worker/{actor}/{name}``."""
 
 MAX_COUNTED_WORKERS = 256
@@ -57,6 +66,7 @@ COUNTERS = (
     "rollout/stragglers",
     "rollout/refused",
     "rollout/surplus",
+    "rollout/dropped_transitions",
 )
 
 
@@ -111,7 +121,12 @@ class FragmentCollector:
     """Builds rounds of complete fragments for the current weights version (see the module docstring)."""
 
     def __init__(
-        self, *, rollout_steps: int, n_workers: int, min_workers: int = 0, rollout_timeout_s: float = 30.0
+        self,
+        *,
+        rollout_steps: int,
+        n_workers: int,
+        min_workers: int = 0,
+        rollout_timeout_s: float = ROLLOUT_TIMEOUT_S,
     ) -> None:
         if rollout_steps < 1:
             raise ValueError(f"rollout_steps must be >= 1, got {rollout_steps}")
@@ -143,12 +158,10 @@ class FragmentCollector:
 
     # -- rounds ----------------------------------------------------------------------------------
     def open_round(self, version: int) -> None:
-        """Start collecting fragments of ``version`` (call when it is published)."""
+        """Start collecting fragments of ``version`` (call when it is published); whatever the previous
+        round still held (nothing, once `take_round` closed it) is dropped and counted."""
+        self._drop_held()
         self.version = version
-        self._open.clear()
-        self._complete.clear()
-        self._spoiled.clear()
-        self._first_complete_at = None
 
     def round_ready(self, now: float) -> bool:
         """Whether `take_round` should be called now (all workers in, or the straggler deadline)."""
@@ -181,14 +194,12 @@ class FragmentCollector:
         in_round = {f.actor_id for f in complete}
         for fragment in chosen:
             self._count_worker(fragment.actor_id, "fragments", 1)
+            del self._complete[fragment.actor_id]
         for actor in self._counted - in_round:
             self._count_worker(actor, "stragglers", 1)
         taken = Round(self.version, chosen, stragglers)
         self.version = None
-        self._open.clear()
-        self._complete.clear()
-        self._spoiled.clear()
-        self._first_complete_at = None
+        self._drop_held()  # open fragments (partial at the deadline) and surplus complete ones
         return taken
 
     # -- batches ---------------------------------------------------------------------------------
@@ -203,26 +214,30 @@ class FragmentCollector:
             self._count_worker(actor, "stale", batch.size)
             return
         if (actor, batch.incarnation) in self._spoiled:
+            self._count_dropped(actor, batch.size)
             return
         if actor in self._complete:
             if self._complete[actor].incarnation == batch.incarnation:
-                self._drop(actor, batch.incarnation, "rollout/oversized")
+                self._drop(actor, batch.incarnation, "rollout/oversized", batch.size)
                 return
             # a restarted worker: its earlier complete fragment stays as the one it contributes
             self._spoiled.add((actor, batch.incarnation))
+            self._count_dropped(actor, batch.size)
             return
         fragment = self._open.get(actor)
         if fragment is not None and (
             fragment.incarnation != batch.incarnation or batch.seq != fragment.next_seq
         ):
-            self._drop(actor, fragment.incarnation, "rollout/incomplete")
-            if fragment.incarnation == batch.incarnation:
+            same = fragment.incarnation == batch.incarnation
+            self._drop(actor, fragment.incarnation, "rollout/incomplete", batch.size if same else 0)
+            if same:
                 return
             fragment = None
         if fragment is None:
             if len(self._open) + len(self._complete) >= self.max_open:
                 self.counters["rollout/refused"] += 1
                 self._spoiled.add((actor, batch.incarnation))
+                self._count_dropped(actor, batch.size)
                 return
             fragment = self._open[actor] = _Open(batch.incarnation, batch.seq, episode_start)
         fragment.batches.append(batch)
@@ -236,20 +251,42 @@ class FragmentCollector:
             if self._first_complete_at is None:
                 self._first_complete_at = now
 
-    def _drop(self, actor: str, incarnation: int, counter: str) -> None:
+    def _drop(self, actor: str, incarnation: int, counter: str, also: int = 0) -> None:
+        """Drop the actor's fragment whole (``counter`` += 1) and ignore the rest of that rollout; its
+        transitions, and ``also`` of a batch it did not take, are counted dropped."""
         self.counters[counter] += 1
-        self._open.pop(actor, None)
-        self._complete.pop(actor, None)
+        held = 0
+        if (open_ := self._open.pop(actor, None)) is not None:
+            held += open_.transitions
+        if (complete := self._complete.pop(actor, None)) is not None:
+            held += complete.size
+        self._count_dropped(actor, held + also)
         self._spoiled.add((actor, incarnation))
         if not self._complete:
             self._first_complete_at = None
+
+    def _drop_held(self) -> None:
+        """Forget every fragment held (open or complete), counting its transitions dropped."""
+        for actor, fragment in self._open.items():
+            self._count_dropped(actor, fragment.transitions)
+        for actor, complete in self._complete.items():
+            self._count_dropped(actor, complete.size)
+        self._open.clear()
+        self._complete.clear()
+        self._spoiled.clear()
+        self._first_complete_at = None
+
+    def _count_dropped(self, actor: str, transitions: int) -> None:
+        if transitions:
+            self.counters["rollout/dropped_transitions"] += transitions
+            self._count_worker(actor, "dropped", transitions)
 
     def _count_worker(self, actor: str, what: str, amount: int) -> None:
         if actor not in self._counted:
             if len(self._counted) >= MAX_COUNTED_WORKERS:
                 return
             self._counted.add(actor)
-            for name in WORKER_COUNTERS:  # all three from the first batch on: 0 means none yet
+            for name in WORKER_COUNTERS:  # all of them from the first batch on: 0 means none yet
                 self.counters[f"worker/{actor}/{name}"] += 0
         self.counters[f"worker/{actor}/{what}"] += amount
 
@@ -270,6 +307,20 @@ class FragmentCollector:
     def open_fragments(self) -> int:
         """Fragments held now, open or complete."""
         return len(self._open) + len(self._complete)
+
+    def held_transitions(self) -> dict[str, int]:
+        """Transitions held now per actor (open and complete fragments of the current round): not
+        trained on yet, and in no counter yet."""
+        held = {actor: fragment.transitions for actor, fragment in self._open.items()}
+        for actor, complete in self._complete.items():
+            held[actor] = held.get(actor, 0) + complete.size
+        return held
+
+    def count_lost(self, held: dict[str, int]) -> None:
+        """Count as dropped what a learner held when it stopped (``held_transitions`` saved with its
+        checkpoint): a restarted learner never trains on it (its batches are not replayed)."""
+        for actor, transitions in held.items():
+            self._count_dropped(str(actor), int(transitions))
 
     def complete_workers(self) -> list[str]:
         return sorted(self._complete)
