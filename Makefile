@@ -8,7 +8,7 @@ SOURCES := shared/pyproject.toml services/actor/pyproject.toml services/learner/
            services/api/pyproject.toml services/launcher/pyproject.toml services/cli/pyproject.toml \
            requirements-dev.txt Makefile
 
-.PHONY: setup demo test lint bench browser postgres compose-test
+.PHONY: setup demo check test lint bench browser postgres compose-test
 
 setup: $(STAMP)
 
@@ -45,6 +45,11 @@ postgres:
 	@ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || \
 		{ apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
 			postgresql; }
+
+# The quick tier while you work: lint, types and every in-process test (`pytest -m "not process"`,
+# tests/conftest.py), under 3 minutes on 2 cores. `make test` is the whole suite, as CI runs it.
+check: lint
+	$(BIN)/pytest -m "not process"
 
 test: lint browser postgres
 	$(BIN)/pytest

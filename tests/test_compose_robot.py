@@ -43,6 +43,7 @@ def _robot(
     return done.returncode, args, done.stderr
 
 
+@pytest.mark.process
 @pytest.mark.parametrize(("actor_exit", "robot_exit"), [(0, 0), (2, 0), (1, 1), (3, 3), (5, 5)])
 def test_exit_status_for_the_restart_policy(tmp_path: Path, actor_exit: int, robot_exit: int) -> None:
     code, _, stderr = _robot(tmp_path, actor_exit)
@@ -50,6 +51,7 @@ def test_exit_status_for_the_restart_policy(tmp_path: Path, actor_exit: int, rob
     assert ("refused for good" in stderr) == (actor_exit == 2)
 
 
+@pytest.mark.process
 def test_it_joins_through_the_api_with_the_setup_files(tmp_path: Path) -> None:
     _, args, _ = _robot(tmp_path, 0)
     parts = args.split()
@@ -60,11 +62,13 @@ def test_it_joins_through_the_api_with_the_setup_files(tmp_path: Path) -> None:
     assert parts[-2:] == ["--max-steps", "5"]  # compose's command, passed on
 
 
+@pytest.mark.process
 def test_without_the_setup_files_it_fails_saying_so(tmp_path: Path) -> None:
     code, args, stderr = _robot(tmp_path, 0, with_setup=False)
     assert code == 1 and not args and "setup service has not run" in stderr
 
 
+@pytest.mark.process
 def test_with_zenoh_security_robots_are_the_users_steady_certs_issued(tmp_path: Path) -> None:
     """compose.secure.yaml: credentials exist for worker-0 .. worker-7, so the robot is worker-<n>."""
     code, args, _ = _robot(tmp_path, 0, extra_env={"STEADY_ROBOT_PREFIX": "worker-"})

@@ -4,6 +4,8 @@ the end-to-end tests also check the running actor's own `heavy_modules_loaded`).
 import subprocess
 import sys
 
+import pytest
+
 ROBOT_MODULES = [
     "steady_actor.main",
     "steady_actor.control.sac_loop",
@@ -35,6 +37,7 @@ ROBOT_MODULES = [
 ]
 
 
+@pytest.mark.process
 def test_importing_the_actor_loads_no_training_stack() -> None:
     code = (
         f"import importlib, sys\nfor m in {ROBOT_MODULES!r}: importlib.import_module(m)\n"

@@ -183,6 +183,7 @@ def test_prometheus_metrics(admin: httpx.Client) -> None:
     assert "steady_api_bridge_received_total" in text
 
 
+@pytest.mark.process
 def test_the_api_catches_up_after_a_restart(tmp_path: Path, database_url: str) -> None:
     """SIGKILLed (its database connections dropped without a goodbye) and started again on the same
     database, the api learns who is online and catches the counters up."""

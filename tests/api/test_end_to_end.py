@@ -109,6 +109,7 @@ def create(client: httpx.Client, **spec: Any) -> str:
     return run_id
 
 
+@pytest.mark.process
 def test_train_over_rest_and_download_the_checkpoint(local_api: ApiServer, tmp_path: Path) -> None:
     from stable_baselines3 import SAC
 
@@ -186,6 +187,7 @@ def test_train_over_rest_and_download_the_checkpoint(local_api: ApiServer, tmp_p
         assert action.shape == (1,)
 
 
+@pytest.mark.process
 def test_api_restart_and_emergency_stop(local_api: ApiServer, tmp_path: Path) -> None:
     with local_api.client() as admin:
         run_id = create(
@@ -237,6 +239,7 @@ def test_api_restart_and_emergency_stop(local_api: ApiServer, tmp_path: Path) ->
             actor.kill()
 
 
+@pytest.mark.process
 def test_a_learner_that_crashes_fails_its_run(local_api: ApiServer) -> None:
     with local_api.client() as admin:
         run_id = create(admin, name="crash", hyperparams=dict(TINY_HYPERPARAMS))

@@ -46,6 +46,7 @@ def local_api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ApiServer]:
         server.kill_learners()
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("algorithm", sorted(CASES))
 def test_on_policy_run_over_rest(local_api: ApiServer, tmp_path: Path, algorithm: str) -> None:
     from stable_baselines3 import A2C, PPO

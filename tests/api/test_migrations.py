@@ -6,6 +6,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from alembic.script import ScriptDirectory
@@ -37,6 +38,7 @@ def test_upgrade_from_empty_matches_the_models_and_downgrades(database_url: str)
         engine.dispose()
 
 
+@pytest.mark.process
 def test_migrate_and_create_admin_commands(database_url: str) -> None:
     env = {"STEADY_DATABASE_URL": database_url, "PATH": "/usr/bin:/bin"}
     done = subprocess.run(

@@ -90,6 +90,7 @@ def _actor(args: list[str], env: dict[str, str] | None = None) -> subprocess.Com
 BASE = ["--run-id", "r1", "--actor-id", "a1"]
 
 
+@pytest.mark.process
 def test_a_code_running_assignment_is_refused_by_the_robot(fake_api: FakeApi, tmp_path: Path) -> None:
     marker = tmp_path / "pwned"
     fake_api.argv = [*BASE, "--env", "os:system", "--env-kwargs", json.dumps({"command": f"touch {marker}"})]

@@ -186,6 +186,7 @@ def test_lifecycle_commands_reach_the_data_plane_fast(
     assert run["state"] == "stopping" and run["estopped"] and run["stop_reason"] == "r-estop"
 
 
+@pytest.mark.process
 def test_the_registration_helper_is_standard_library_only() -> None:
     code = (
         "import sys, steady_actor.register\n"

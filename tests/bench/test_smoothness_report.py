@@ -342,6 +342,7 @@ def test_normalization(runs_csv: Path) -> None:
     assert notes["Pendulum-v1"].startswith("min-max")
 
 
+@pytest.mark.process
 def test_report_command_writes_table_and_png(runs_csv: Path) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "bench.smoothness.report", str(runs_csv.parent)],
@@ -359,6 +360,7 @@ def test_report_command_writes_table_and_png(runs_csv: Path) -> None:
     assert "wrote" in proc.stdout
 
 
+@pytest.mark.process
 def test_report_separates_budgets(tmp_path: Path) -> None:
     rows = [_row(HC, "none", 0, 100.0, 1.0, budget=2000), _row(HC, "none", 0, 900.0, 2.0, budget=20_000)]
     collect.write_runs_csv(tmp_path / "runs.csv", rows)
@@ -407,6 +409,7 @@ with open(run / "evaluations.csv", "w", newline="") as f:
 """
 
 
+@pytest.mark.process
 def test_grid_runs_resumes_and_reports(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from bench.smoothness import grid
 

@@ -12,8 +12,8 @@ import pytest
 from steady_api.spec import RunSpec
 from steady_launcher import main as launcher
 from steady_launcher.main import build_parser, learner_command, run_params
-from steady_launcher.workers import worker_count
 from steady_launcher.with_api import run_spec
+from steady_launcher.workers import worker_count
 from steady_shared.params.on_policy import A2CParams, PPOParams
 from steady_shared.params.sac import SACParams
 

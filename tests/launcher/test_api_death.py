@@ -95,6 +95,7 @@ def _cleanup(launcher: subprocess.Popen[str], tmp_path: Path) -> None:
         os.kill(pid, signal.SIGKILL)
 
 
+@pytest.mark.process
 def test_training_goes_on_to_the_budget_when_the_api_dies(tmp_path: Path) -> None:
     budget = 1500
     launcher, lines = _launch(tmp_path, "api-dies", budget)
@@ -121,6 +122,7 @@ def test_training_goes_on_to_the_budget_when_the_api_dies(tmp_path: Path) -> Non
         _cleanup(launcher, tmp_path)
 
 
+@pytest.mark.process
 def test_ctrl_c_after_the_api_died_leaves_no_learner_behind(tmp_path: Path) -> None:
     launcher, lines = _launch(tmp_path, "api-dies-int", 1_000_000)
     try:

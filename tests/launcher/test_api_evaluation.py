@@ -78,6 +78,7 @@ def _wait_for_kept_api(lines: queue.Queue[str], seen: list[str], timeout_s: floa
     raise AssertionError("the run did not end with the api kept:\n" + "".join(seen))
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("algorithm", sorted(RUNS))
 def test_an_api_run_evaluates_and_the_api_records_it(tmp_path: Path, algorithm: str) -> None:
     run_id = f"api-eval-{algorithm}"

@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 TINY = [
     "-p",
     "policy_kwargs=dict(net_arch=[16, 16])",
@@ -55,6 +57,7 @@ def _processes_mentioning(text: str) -> list[int]:
     return found
 
 
+@pytest.mark.process
 def test_short_run_trains_and_summarises(tmp_path: Path) -> None:
     launcher = _launch(tmp_path, "short", "--actors", "2", "--total-timesteps", "500", "--control-hz", "200")
     output, _ = launcher.communicate(timeout=180)
@@ -66,6 +69,7 @@ def test_short_run_trains_and_summarises(tmp_path: Path) -> None:
     assert "steps " in output  # at least one live progress line
 
 
+@pytest.mark.process
 def test_ctrl_c_stops_everything_and_leaves_a_checkpoint(tmp_path: Path) -> None:
     launcher = _launch(
         tmp_path, "interrupted", "--actors", "2", "--total-timesteps", "100000", "--control-hz", "100"
@@ -91,6 +95,7 @@ def test_ctrl_c_stops_everything_and_leaves_a_checkpoint(tmp_path: Path) -> None
     assert state.is_file()  # actors wrote their summaries on the way out
 
 
+@pytest.mark.process
 def test_api_mode_runs_everything_through_the_control_plane(tmp_path: Path) -> None:
     launcher = _launch(
         tmp_path,

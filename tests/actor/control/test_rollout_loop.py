@@ -22,6 +22,8 @@ from steady_shared.protocol.codec import encode
 from steady_shared.protocol.messages import ActorHello, BoxSpace, EpisodeReport, HelloReply, PolicyWeights
 from steady_shared.zenoh.session import ZenohSettings, open_session
 
+from tests.float32 import assert_f32_close
+
 EPISODE = 7
 """Episode length of the test env: not a divisor of the rollout lengths, so episodes cross rollouts."""
 
@@ -440,7 +442,7 @@ def test_recorded_actions_are_sb3_ppo_actions_for_the_same_matrix(session: zenoh
         policy.action_dist.exploration_mat = torch.tensor(matrices[t])  # type: ignore[attr-defined]
         with torch.no_grad():
             sb3 = policy.get_distribution(torch.as_tensor(obs[t : t + 1])).get_actions().numpy()[0]
-        np.testing.assert_allclose(actions[t], sb3, rtol=0, atol=1e-5)
+        assert_f32_close(actions[t], sb3)
 
 
 def test_a_non_finite_step_ends_its_episode_with_a_truncated_stand_in(session: zenoh.Session) -> None:

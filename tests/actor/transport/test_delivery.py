@@ -534,6 +534,7 @@ def start_actor(port: int, tmp_path: Path, spool: Path, name: str) -> subprocess
     )
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("cut", [True, False], ids=["during-a-cut", "while-acknowledged"])
 def test_an_actor_killed_and_restarted_with_its_spool_loses_nothing(
     port: int, learner: FakeLearner, tmp_path: Path, cut: bool

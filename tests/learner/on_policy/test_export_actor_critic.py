@@ -15,7 +15,8 @@ from steady_learner.on_policy.export import actor_critic_bounds, export_actor_cr
 from steady_shared.policies.actor_critic import ActorCriticPolicy, split_net_arch
 from torch import nn
 
-TOL = 1e-5
+from tests.float32 import assert_f32_close
+
 BATCH = 64
 
 CASES: list[tuple[type[PPO] | type[A2C], dict[str, Any]]] = [
@@ -77,7 +78,7 @@ def _obs(seed: int) -> np.ndarray:
 
 
 def _close(a: np.ndarray, b: np.ndarray) -> None:
-    np.testing.assert_allclose(a, b, rtol=0, atol=TOL)
+    assert_f32_close(a, b)
 
 
 @pytest.mark.parametrize(("algo", "kwargs"), CASES, ids=IDS)

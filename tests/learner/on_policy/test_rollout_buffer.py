@@ -32,6 +32,8 @@ from steady_learner.on_policy.rollout_buffer import (
 )
 from steady_shared.protocol.messages import TransitionBatch
 
+from tests.float32 import assert_f32_close
+
 N_ENVS = 3
 N_STEPS = 5
 ARRAYS = (
@@ -166,9 +168,7 @@ def sb3_model(algo: type[OnPolicyAlgorithm], env_name: str, squash: bool) -> OnP
 
 def assert_same(ours: RolloutBuffer, theirs: dict[str, np.ndarray], where: str) -> None:
     for name in ARRAYS:
-        np.testing.assert_allclose(
-            getattr(ours, name), theirs[name], atol=1e-5, rtol=0, err_msg=f"{where}: {name}"
-        )
+        assert_f32_close(getattr(ours, name), theirs[name], err_msg=f"{where}: {name}")
 
 
 @pytest.mark.parametrize(

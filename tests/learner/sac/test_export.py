@@ -17,7 +17,7 @@ from steady_learner.sac.export import action_bounds, export_actor
 from steady_shared.policies.sac_actor import PolicyConfig, SACActorPolicy
 from torch import nn
 
-ATOL = 1e-5
+from tests.float32 import assert_f32_close
 
 
 class BoxEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -82,14 +82,14 @@ def test_export_round_trip_matches_sb3(activation: type[nn.Module], name: str, u
 
     np.testing.assert_allclose(policy.sigma, model.actor.get_std().detach().numpy(), rtol=1e-6)
     obs = np.random.default_rng(0).standard_normal((10, 5)).astype(np.float32) * 2
-    np.testing.assert_allclose(policy.act(obs), model.predict(obs, deterministic=True)[0], atol=ATOL, rtol=0)
+    assert_f32_close(policy.act(obs), model.predict(obs, deterministic=True)[0])
     theta = policy.new_noise(9).resample()
     model.actor.reset_noise()
     model.actor.action_dist.exploration_mat = torch.tensor(theta)
     expected = model.predict(obs, deterministic=False)[0]
-    np.testing.assert_allclose(policy.act(obs, theta), expected, atol=ATOL, rtol=0)
+    assert_f32_close(policy.act(obs, theta), expected)
     for o, e in zip(obs[:3], expected[:3], strict=True):
-        np.testing.assert_allclose(policy.act(o, theta), e, atol=ATOL, rtol=0)
+        assert_f32_close(policy.act(o, theta), e)
 
 
 def test_exported_arrays_are_independent_copies() -> None:
@@ -111,7 +111,7 @@ def test_export_without_clip_mean() -> None:
     assert config.clip_mean == 0.0
     policy = SACActorPolicy.from_arrays(arrays, config, *action_bounds(model))
     obs = np.random.default_rng(1).standard_normal((4, 5)).astype(np.float32)
-    np.testing.assert_allclose(policy.act(obs), model.predict(obs, deterministic=True)[0], atol=ATOL, rtol=0)
+    assert_f32_close(policy.act(obs), model.predict(obs, deterministic=True)[0])
 
 
 def test_action_bounds() -> None:

@@ -12,15 +12,16 @@ import numpy as np
 import pytest
 import torch
 from stable_baselines3 import SAC
-from steady_learner.common.params import SACParams
 from steady_learner.sac.export import action_bounds, export_actor
 from steady_learner.sac.model import build_sac
 from steady_learner.sac.sde_obs import ObsSDEActor
 from steady_shared.exploration.strategies import STRATEGIES, Exploration
+from steady_shared.params.sac import SACParams
 from steady_shared.policies.sac_actor import SACActorPolicy
 from steady_shared.protocol.messages import BoxSpace
 
-ATOL = 1e-5
+from tests.float32 import assert_f32_close
+
 OBS = BoxSpace.of(np.full(5, -np.inf), np.full(5, np.inf))
 ACT = BoxSpace.of(np.array([-1.0, -2.0, 0.0]), np.array([1.0, 2.0, 3.0]))
 
@@ -60,10 +61,10 @@ def test_unstructured_gaussian_matches_sb3(arch: list[int]) -> None:
     with torch.no_grad():
         mean_t, log_std_t, _ = model.actor.get_action_dist_params(obs_t)
     mu, std = policy.mean_std(obs)
-    np.testing.assert_allclose(mu, mean_t.numpy(), atol=ATOL, rtol=0)
-    np.testing.assert_allclose(std, log_std_t.exp().numpy(), atol=ATOL, rtol=1e-5)
+    assert_f32_close(mu, mean_t.numpy())
+    assert_f32_close(std, log_std_t.exp().numpy())
     expected, _ = model.predict(obs, deterministic=True)
-    np.testing.assert_allclose(policy.act(obs), expected, atol=ATOL, rtol=0)
+    assert_f32_close(policy.act(obs), expected)
 
     # sampled actions: SB3 samples mean + std * eps with torch's generator; replay the same draw
     torch.manual_seed(11)
@@ -74,9 +75,9 @@ def test_unstructured_gaussian_matches_sb3(arch: list[int]) -> None:
         draw = torch.distributions.Normal(mean_t, log_std_t.exp()).rsample()
     eps = ((draw - mean_t) / log_std_t.exp()).numpy()
     sb3_actions = model.policy.unscale_action(squashed)
-    np.testing.assert_allclose(policy.gaussian_action(obs, eps), sb3_actions, atol=ATOL, rtol=0)
+    assert_f32_close(policy.gaussian_action(obs, eps), sb3_actions)
     for o, e, a in zip(obs[:4], eps[:4], sb3_actions[:4], strict=True):
-        np.testing.assert_allclose(policy.gaussian_action(o, e), a, atol=ATOL, rtol=0)
+        assert_f32_close(policy.gaussian_action(o, e), a)
 
 
 def test_unstructured_std_is_clamped_like_sb3() -> None:
@@ -104,10 +105,10 @@ def test_observation_input_sde_matches_sb3(arch: list[int]) -> None:
         model.actor.action_dist.exploration_mat = torch.tensor(theta)
         model.actor.action_dist.exploration_matrices = torch.tensor(theta)[None]
         expected, _ = model.predict(obs, deterministic=False)
-        np.testing.assert_allclose(policy.act(obs, theta), expected, atol=ATOL, rtol=0)
-        np.testing.assert_allclose(policy.act(obs[0], theta), expected[0], atol=ATOL, rtol=0)
+        assert_f32_close(policy.act(obs, theta), expected)
+        assert_f32_close(policy.act(obs[0], theta), expected[0])
     expected, _ = model.predict(obs, deterministic=True)
-    np.testing.assert_allclose(policy.act(obs), expected, atol=ATOL, rtol=0)
+    assert_f32_close(policy.act(obs), expected)
 
 
 def test_observation_input_sde_survives_save_and_load(tmp_path: Path) -> None:

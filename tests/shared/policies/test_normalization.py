@@ -1,7 +1,8 @@
 """steady_shared.policies.obs_normalization: SB3 parity of RunningMeanStd and normalize_obs, and the
 wire checks.
 
-Reward normalization (learner side) is checked against VecNormalize in tests/learner/common/test_running_normalization.py.
+Reward normalization (learner side) is checked against VecNormalize in
+tests/learner/common/test_running_normalization.py.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from steady_shared.exploration.gsde import GSDENoise
 from steady_shared.policies.sac_actor import SUPPORTED_ACTIVATIONS, PolicyConfig, SACActorPolicy
 from torch import nn
 
-ATOL = 1e-5
+from tests.float32 import assert_f32_close
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "relu": nn.ReLU,
@@ -175,10 +175,10 @@ def test_matches_sb3(
         t_latent = actor.latent_pi(torch.as_tensor(obs))
         t_mu = actor.mu(t_latent).numpy()
     latent = policy.latent(obs)
-    np.testing.assert_allclose(latent, t_latent.numpy(), atol=ATOL, rtol=0)
-    np.testing.assert_allclose(policy.latent(obs[0]), t_latent.numpy()[0], atol=ATOL, rtol=0)
+    assert_f32_close(latent, t_latent.numpy())
+    assert_f32_close(policy.latent(obs[0]), t_latent.numpy()[0])
     mu = policy.mean_actions(latent)
-    np.testing.assert_allclose(mu, t_mu, atol=ATOL, rtol=0)
+    assert_f32_close(mu, t_mu)
     if clip_mean > 0:
         assert np.abs(mu).max() <= clip_mean
         assert np.isclose(np.abs(mu), clip_mean).any(), "the Hardtanh clip was never exercised"
@@ -187,11 +187,11 @@ def test_matches_sb3(
 
     # (a) deterministic actions, batch and one by one
     expected, _ = model.predict(obs, deterministic=True)
-    np.testing.assert_allclose(policy.deterministic_action(obs), expected, atol=ATOL, rtol=0)
+    assert_f32_close(policy.deterministic_action(obs), expected)
     for o, e in zip(obs, expected, strict=True):
         single = policy.act(o)
         assert single.shape == (policy.action_dim,) and single.dtype == np.float32
-        np.testing.assert_allclose(single, e, atol=ATOL, rtol=0)
+        assert_f32_close(single, e)
 
     # (b) noisy actions with the same exploration matrix, drawn by the numpy gSDE code
     noise = policy.new_noise(seed)
@@ -199,10 +199,10 @@ def test_matches_sb3(
         theta = noise.resample()
         set_exploration_matrix(model, theta)
         expected, _ = model.predict(obs, deterministic=False)
-        np.testing.assert_allclose(policy.noisy_action(obs, theta), expected, atol=ATOL, rtol=0)
+        assert_f32_close(policy.noisy_action(obs, theta), expected)
         for o in obs[:4]:
             e, _ = model.predict(o, deterministic=False)
-            np.testing.assert_allclose(policy.act(o, theta), e, atol=ATOL, rtol=0)
+            assert_f32_close(policy.act(o, theta), e)
         det = policy.act(obs)
         assert not np.allclose(policy.act(obs, theta), det, atol=1e-3), "noise had no effect"
 
@@ -214,11 +214,9 @@ def test_empty_net_arch_uses_observation_as_latent() -> None:
     obs = np.random.default_rng(0).standard_normal((5, 7)).astype(np.float32)
     theta = policy.new_noise(1).resample()
     set_exploration_matrix(model, theta)
-    np.testing.assert_allclose(policy.act(obs, theta), model.predict(obs, deterministic=False)[0], atol=ATOL)
-    np.testing.assert_allclose(
-        policy.act(obs[1], theta), model.predict(obs[1], deterministic=False)[0], atol=ATOL
-    )
-    np.testing.assert_allclose(policy.act(obs), model.predict(obs, deterministic=True)[0], atol=ATOL)
+    assert_f32_close(policy.act(obs, theta), model.predict(obs, deterministic=False)[0])
+    assert_f32_close(policy.act(obs[1], theta), model.predict(obs[1], deterministic=False)[0])
+    assert_f32_close(policy.act(obs), model.predict(obs, deterministic=True)[0])
 
 
 # ---------------------------------------------------------------------------- hot-path behaviour
@@ -291,6 +289,7 @@ def test_properties() -> None:
         policy.log_std[0, 0] = 1.0  # read-only view of the loaded parameter
 
 
+@pytest.mark.process
 def test_policy_modules_do_not_import_torch() -> None:
     code = (
         "import sys\n"

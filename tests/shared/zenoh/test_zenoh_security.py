@@ -48,6 +48,7 @@ def copy_folder(secrets: Path, role: str, tmp_path: Path) -> Path:
 
 
 # -- the folders and their checks ------------------------------------------------------------
+@pytest.mark.process
 def test_steady_certs_writes_every_role_with_private_files_closed(secrets: Path) -> None:
     users = parse_user_lines(secrets / "router" / "users.txt")
     assert sorted(users) == ["api", "eval-0", "learner", "worker-0", "worker-1"]
@@ -64,10 +65,12 @@ def test_steady_certs_writes_every_role_with_private_files_closed(secrets: Path)
     assert load_folder(secrets / "robot").credentials is None
 
 
+@pytest.mark.process
 def test_steady_certs_refuses_a_folder_that_has_a_ca(secrets: Path) -> None:
     assert main([str(secrets)]) == 2
 
 
+@pytest.mark.process
 @pytest.mark.parametrize(
     ("role", "damage", "named"),
     [
@@ -107,6 +110,7 @@ def test_a_damaged_folder_is_refused_naming_the_file(
         ZenohSettings(mode=mode, connect=("tcp/127.0.0.1:1",), security=str(folder)).to_config()
 
 
+@pytest.mark.process
 def test_an_unreadable_file_is_refused_naming_it(secrets: Path, tmp_path: Path) -> None:
     folder = copy_folder(secrets, "learner", tmp_path)
     (folder / "credentials.txt").unlink()
@@ -117,6 +121,7 @@ def test_an_unreadable_file_is_refused_naming_it(secrets: Path, tmp_path: Path) 
         load_folder(tmp_path / "nowhere")
 
 
+@pytest.mark.process
 def test_security_refuses_peer_mode_and_other_transports(secrets: Path) -> None:
     with pytest.raises(ValueError, match="client mode"):
         ZenohSettings(mode="peer", security=str(secrets / "learner"))
@@ -126,6 +131,7 @@ def test_security_refuses_peer_mode_and_other_transports(secrets: Path) -> None:
         ZenohSettings(mode="client", user="worker-0")
 
 
+@pytest.mark.process
 def test_one_setting_turns_on_tls_login_and_access_control(
     secrets: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -231,6 +237,7 @@ def learner_inboxes(secured: Secured) -> tuple[Inbox, Inbox]:
     return transitions, commands
 
 
+@pytest.mark.process
 def test_a_session_without_credentials_cannot_inject_transitions_or_an_estop(
     secured: Secured, tmp_path: Path
 ) -> None:
@@ -272,6 +279,7 @@ def test_a_session_without_credentials_cannot_inject_transitions_or_an_estop(
     assert transitions.keys == []
 
 
+@pytest.mark.process
 def test_a_robot_writes_only_its_own_actor_keys_and_never_commands_or_weights(secured: Secured) -> None:
     transitions, commands = learner_inboxes(secured)
     api = secured.client("api")
@@ -289,6 +297,7 @@ def test_a_robot_writes_only_its_own_actor_keys_and_never_commands_or_weights(se
     assert commands.keys == [] and weights.keys == []
 
 
+@pytest.mark.process
 def test_a_robot_receives_weights_and_commands_but_not_another_robots_stream(secured: Secured) -> None:
     learner = secured.client("learner")
     robot = secured.client("robot", user="worker-0")
