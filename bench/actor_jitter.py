@@ -21,6 +21,7 @@ The learner runs at `--nice` (5), the measured actor at `--actor-nice` (0, as a 
 Cases run in the order rate x (idle, busy), so idle and busy alternate.
 
     .venv/bin/python bench/actor_jitter.py --rates 30,200 --duration-s 60
+    .venv/bin/python bench/actor_jitter.py --smoke   # Pendulum-v1, 100 Hz, busy, 3 s: SMOKE figures
 """
 
 from __future__ import annotations
@@ -37,11 +38,16 @@ from _common import (
     RESULTS,
     RunWatcher,
     actor_argv,
+    add_smoke_flag,
     append_csv,
     free_port,
     learner_argv,
     machine_line,
     read_json,
+    smoke_banner,
+    smoke_figures,
+    smoke_out,
+    smoke_require,
     spawn,
     stamp,
     write_json,
@@ -163,11 +169,16 @@ def main(argv: list[str] | None = None) -> None:
         default="",
         help="';'-separated extra actor flag sets to compare, e.g. ';--rt-priority 50' (default: none)",
     )
+    add_smoke_flag(parser)
     args = parser.parse_args(argv)
+    if args.smoke:
+        smoke_banner("actor_jitter")
+        args.env, args.rates, args.conditions, args.duration_s = "Pendulum-v1", "100", "busy", 3.0
+        args.hogs, args.actor_variants = 0, ""
     conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
     if not set(conditions) <= set(CONDITIONS):
         parser.error(f"--conditions must be from {', '.join(CONDITIONS)}")
-    out = args.out or RESULTS / f"jitter-{stamp()}"
+    out = args.out or (smoke_out("jitter") if args.smoke else RESULTS / f"jitter-{stamp()}")
     out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {machine_line()}", flush=True)
     results = []
@@ -180,6 +191,24 @@ def main(argv: list[str] | None = None) -> None:
                 write_json(out / "jitter.json", {"machine": machine_line(), "cases": results})
     worst = max(r["jitter_p99_ms"] for r in results)
     print(f"worst p99 deviation {worst:.3f} ms (aim < 1 ms); results in {out}")
+    if args.smoke:
+        row = results[0]
+        smoke_require(row["steps"] == 300, f"the actor ran {row['steps']} of 300 steps")
+        smoke_figures(
+            "actor_jitter",
+            {
+                k: row[k]
+                for k in (
+                    "control_hz",
+                    "steps",
+                    "jitter_p50_ms",
+                    "jitter_p99_ms",
+                    "rate_overruns",
+                    "achieved_hz",
+                    "learner_n_updates",
+                )
+            },
+        )
 
 
 if __name__ == "__main__":

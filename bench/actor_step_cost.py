@@ -11,6 +11,7 @@ The SAC is built on a tiny custom Box env with the requested dims (HalfCheetah's
 so no simulator is needed.  Prints median / p99 / mean per step in microseconds and the speed-up.
 
     .venv/bin/python bench/actor_step_cost.py --iterations 5000 --net-arch 400,300
+    .venv/bin/python bench/actor_step_cost.py --smoke   # 200 steps of each: SMOKE figures
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+from _common import add_smoke_flag, smoke_banner, smoke_figures, smoke_require
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from steady_learner.sac.export import action_bounds, export_actor
@@ -83,7 +85,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sample-freq", type=int, default=8, help="gSDE resample interval in steps")
     parser.add_argument("--torch-threads", type=int, default=1, help="torch intra-op threads for SB3")
     parser.add_argument("--seed", type=int, default=0)
+    add_smoke_flag(parser)
     args = parser.parse_args(argv)
+    if args.smoke:
+        smoke_banner("actor_step_cost")
+        args.iterations, args.warmup = 200, 20
     if args.iterations < 1 or args.warmup < 0:
         parser.error("--iterations must be >= 1 and --warmup >= 0")
     try:
@@ -147,6 +153,16 @@ def main(argv: list[str] | None = None) -> None:
         f"p99 x{np.percentile(sb3_us, 99) / np.percentile(np_us, 99):.1f}, "
         f"mean x{sb3_us.mean() / np_us.mean():.1f}"
     )
+    if args.smoke:
+        smoke_require(diff < 1e-4, f"numpy and SB3 actions differ by {diff:.2e}")
+        smoke_figures(
+            "actor_step_cost",
+            {
+                "max_action_difference": diff,
+                "numpy_policy_gsde_median_us": float(np.median(np_us)),
+                "sb3_predict_median_us": float(np.median(sb3_us)),
+            },
+        )
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ The first rate of a kind with messages missing ends that kind's sweep.
 
     .venv/bin/python bench/api_load.py --rates 100,150,200 --duration-s 30
     .venv/bin/python bench/api_load.py --part ingest --episode-rates 500,2000,8000
+    .venv/bin/python bench/api_load.py --smoke   # both parts, 20 req/s for 2 s, 1 s per rate: SMOKE
 
 Results: bench/results/api-load-<time>/ (results.json, latency.csv, ingest.csv, processes' logs).
 """
@@ -51,7 +52,22 @@ from typing import Any
 
 import httpx
 import numpy as np
-from _common import RESULTS, Proc, append_csv, endpoint, free_port, machine_line, spawn, stamp, write_json
+from _common import (
+    RESULTS,
+    Proc,
+    add_smoke_flag,
+    append_csv,
+    endpoint,
+    free_port,
+    machine_line,
+    smoke_banner,
+    smoke_figures,
+    smoke_out,
+    smoke_require,
+    spawn,
+    stamp,
+    write_json,
+)
 
 METRIC_NAMES = "episode/return,episode/continuity_cost,eval/return,eval/continuity_cost"
 """What the dashboard asks for."""
@@ -669,9 +685,20 @@ def main() -> None:
     )
     parser.add_argument("--step-s", type=float, default=5.0, help="Seconds of publishing per rate.")
     parser.add_argument("--settle-s", type=float, default=60.0, help="Most seconds to wait for the database.")
+    add_smoke_flag(parser)
     args = parser.parse_args()
+    if args.smoke:
+        smoke_banner("api_load")
+        args.part, args.rates, args.duration_s, args.quiet_s, args.control_hz = (
+            "both",
+            [20.0],
+            2.0,
+            2.0,
+            100.0,
+        )
+        args.episode_rates, args.status_rates, args.step_s, args.settle_s = [50.0], [20.0], 1.0, 30.0
 
-    out = RESULTS / f"api-load-{stamp()}"
+    out = smoke_out("api-load") if args.smoke else RESULTS / f"api-load-{stamp()}"
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"machine": machine_line(), "args": vars(args)}
     print(results["machine"], flush=True)
@@ -685,6 +712,20 @@ def main() -> None:
     results["machine_after"] = machine_line()
     write_json(out / "results.json", results)
     print(f"\nresults: {out}")
+    if args.smoke:
+        level = results["load"]["levels"][0]
+        smoke_require(level["latency"][-1]["requests"] > 0, "no REST request was answered")
+        smoke_figures(
+            "api_load",
+            {
+                "rest": {k: level[k] for k in ("rate_offered", "rate_achieved", "api_cpu_ms_per_request")},
+                "rest_latency": level["latency"],
+                "ingest": [
+                    {k: row[k] for k in ("kind", "offered_per_s", "published", "recorded", "missing")}
+                    for row in results["ingest"]["steps"]
+                ],
+            },
+        )
 
 
 if __name__ == "__main__":

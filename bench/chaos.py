@@ -25,6 +25,7 @@ subtracted). A killed actor writes no summary: its production is estimated from 
 
     .venv/bin/python bench/chaos.py                      # all six, budget 12,000 (about 20 min)
     .venv/bin/python bench/chaos.py --scenarios b,f --short
+    .venv/bin/python bench/chaos.py --smoke   # scenario d, budget 600, 2 actors at 100 Hz: SMOKE figures
 """
 
 from __future__ import annotations
@@ -39,7 +40,17 @@ from pathlib import Path
 from typing import Any
 
 from _accounting import account, table
-from _common import RESULTS, machine_line, stamp, write_json
+from _common import (
+    RESULTS,
+    add_smoke_flag,
+    machine_line,
+    smoke_banner,
+    smoke_figures,
+    smoke_out,
+    smoke_require,
+    stamp,
+    write_json,
+)
 from _faults import RunShape, Topology, add_run_arguments, prepare_run
 
 SCENARIOS = {
@@ -186,7 +197,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint-every", type=int, default=None, help="learner checkpoint interval")
     parser.add_argument("--lease-ms", type=int, default=None, help="Zenoh link lease (default Zenoh's)")
     add_run_arguments(parser, out_default="chaos-STAMP")
+    add_smoke_flag(parser)
     args = parser.parse_args(argv)
+    if args.smoke:
+        smoke_banner("chaos")
+        args.scenarios, args.budget, args.actors, args.hz, args.checkpoint_every = "d", 600, 2, 100.0, 200
+        args.out = args.out or smoke_out("chaos")
     prepare_run(args)
     keys = [k.strip() for k in args.scenarios.split(",") if k.strip()]
     unknown = [k for k in keys if k not in SCENARIOS]
@@ -219,6 +235,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error ({row['scenario']}): {row['error'].splitlines()[0]}")
     (out / "table.md").write_text(table([r for r in results["rows"] if "error" not in r]) + "\n")
     print(f"results in {out}")
+    if args.smoke:
+        smoke_require(not any("error" in r for r in results["rows"]), "a scenario failed")
+        smoke_figures(
+            "chaos",
+            {
+                r["scenario"]: {
+                    k: r.get(k)
+                    for k in ("produced", "on_wire", "in_buffer", "lost_raw", "unexplained", "wall_s")
+                }
+                for r in results["rows"]
+            },
+        )
     return 1 if any("error" in r for r in results["rows"]) else 0
 
 

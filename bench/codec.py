@@ -20,6 +20,7 @@ runs of ``--number`` calls, µs per call):
 msgspec is optional (``.venv/bin/pip install msgspec==0.22.0``); without it only ``steady`` is timed.
 
     .venv/bin/python bench/codec.py
+    .venv/bin/python bench/codec.py --smoke   # 20 calls x 2 runs: SMOKE figures
 """
 
 import argparse
@@ -31,6 +32,7 @@ from collections.abc import Callable
 from typing import Annotated, Any
 
 import numpy as np
+from _common import add_smoke_flag, smoke_banner, smoke_figures
 from steady_shared.protocol.codec import decode, encode
 from steady_shared.protocol.messages import Message, PolicyWeights, TransitionBatch
 
@@ -226,7 +228,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--number", type=int, default=2000, help="calls per timing run (weights: /50)")
     parser.add_argument("--repeat", type=int, default=7, help="timing runs; the best one counts")
     parser.add_argument("--json", help="also write the figures to this file")
+    add_smoke_flag(parser)
     args = parser.parse_args(argv)
+    if args.smoke:
+        smoke_banner("codec")
+        args.number, args.repeat = 50, 2
 
     cases: dict[str, Message] = {
         "pendulum batch (64 x obs 3, act 1)": batch(64, 3, 1),
@@ -267,6 +273,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)
+    if args.smoke:
+        smoke_figures("codec", {row["message"]: row for row in rows})
 
 
 if __name__ == "__main__":

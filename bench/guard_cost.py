@@ -3,6 +3,7 @@ weights publish), the finiteness check (after each train() chunk) and a restore,
 chunk itself, for the paper's network (net_arch [400, 300]) and the demo's ([64, 64]).
 
     .venv/bin/python bench/guard_cost.py [--repeats 50] [--chunk 16] [--threads 1]
+    .venv/bin/python bench/guard_cost.py --smoke   # 3 repeats of 2-step chunks: SMOKE figures
 
 Prints one JSON line per network with median milliseconds.
 """
@@ -18,11 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from _common import add_smoke_flag, smoke_banner, smoke_figures, smoke_out
 from stable_baselines3.common.logger import configure
-from steady_learner.common.params import SACParams
 from steady_learner.sac.guard import TrainingGuard
 from steady_learner.sac.model import build_sac
 from steady_shared.exploration.strategies import Exploration
+from steady_shared.params.sac import SACParams
 from steady_shared.protocol.messages import BoxSpace
 
 
@@ -84,12 +86,18 @@ def main() -> None:
     parser.add_argument("--chunk", type=int, default=16)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--logs", type=Path, default=Path("/tmp/steady-guard-cost"))
+    add_smoke_flag(parser)
     args = parser.parse_args()
+    if args.smoke:
+        smoke_banner("guard_cost")
+        args.repeats, args.chunk, args.logs = 3, 2, smoke_out("guard_cost")
     torch.set_num_threads(args.threads)
+    rows = []
     for net_arch, obs_dim, act_dim in (([400, 300], 26, 6), ([64, 64], 3, 1)):
-        print(
-            json.dumps(measure(net_arch, obs_dim, act_dim, args.repeats, args.chunk, args.logs)), flush=True
-        )
+        rows.append(measure(net_arch, obs_dim, act_dim, args.repeats, args.chunk, args.logs))
+        print(json.dumps(rows[-1]), flush=True)
+    if args.smoke:
+        smoke_figures("guard_cost", {str(row["net_arch"]): row for row in rows})
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ A real learner (keep-running, tiny net) and a raw Zenoh peer in this process, on
 The learner's VmRSS is read from /proc after each phase, VmHWM (peak) at the end.
 
     .venv/bin/python bench/hostile_memory.py [--max-message-bytes N] [--out FILE]
+    .venv/bin/python bench/hostile_memory.py --smoke   # 5 gaps, 10 big payloads, 1 s pauses: SMOKE
 
 Prints one JSON object (MiB); --max-message-bytes 8388608 shows the old limit for comparison.
 """
@@ -23,7 +24,16 @@ from pathlib import Path
 
 import numpy as np
 import zenoh
-from _common import endpoint, free_port, learner_argv, spawn
+from _common import (
+    add_smoke_flag,
+    endpoint,
+    free_port,
+    learner_argv,
+    smoke_banner,
+    smoke_figures,
+    smoke_require,
+    spawn,
+)
 from steady_shared.protocol.codec import decode, encode
 from steady_shared.protocol.keys import Keys
 from steady_shared.protocol.messages import ActorHello, BoxSpace, HelloReply, LearnerStatus, TransitionBatch
@@ -88,7 +98,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-message-bytes", type=int, default=None)
     parser.add_argument("--out", type=Path, default=None)
+    add_smoke_flag(parser)
     args = parser.parse_args()
+    gaps, big_payloads, pause_s = 50, 200, 3.0
+    if args.smoke:
+        smoke_banner("hostile_memory")
+        gaps, big_payloads, pause_s = 5, 10, 1.0
     port = free_port()
     with tempfile.TemporaryDirectory() as tmp:
         extra = ["--keep-running"]
@@ -120,22 +135,22 @@ def main() -> None:
             )
             for seq in range(20):
                 pub.put(batch("a0", seq))
-            time.sleep(3.0)
+            time.sleep(pause_s)
             result: dict[str, float | int | str] = {"baseline_mib": round(mib(pid, "VmRSS"), 1)}
 
-            for index in range(50):
+            for index in range(gaps):
                 actor = f"g{index}"
                 ask(session, hello(actor))
                 session.put(KEYS.transitions(actor), batch(actor, 99_999))
-            time.sleep(3.0)
+            time.sleep(pause_s)
             result["after_gaps_mib"] = round(mib(pid, "VmRSS"), 1)
 
             big = bytes(8 * 1024 * 1024)
             started = time.monotonic()
-            for _ in range(200):
+            for _ in range(big_payloads):
                 pub.put(big)
             result["big_payloads_s"] = round(time.monotonic() - started, 1)
-            time.sleep(5.0)
+            time.sleep(pause_s + 2.0)
             result["after_big_payloads_mib"] = round(mib(pid, "VmRSS"), 1)
             result["peak_mib"] = round(mib(pid, "VmHWM"), 1)
             result["growth_mib"] = round(
@@ -152,6 +167,9 @@ def main() -> None:
             learner.wait(60)
     line = json.dumps(result)
     print(line)
+    if args.smoke:
+        smoke_require(int(result["rejected_oversized"]) > 0, "no oversized payload was counted as rejected")
+        smoke_figures("hostile_memory", result)
     if args.out:
         args.out.write_text(line + "\n")
 

@@ -20,6 +20,7 @@ sits between two baselines; its ratio is against their mean. torch uses one thre
 the learner and baseline run at the same niceness.
 
     .venv/bin/python bench/learner_overhead.py --actor-hz 30,200 --duration-s 45
+    .venv/bin/python bench/learner_overhead.py --smoke   # Pendulum-v1, 100 Hz, 3 s windows: SMOKE figures
 """
 
 from __future__ import annotations
@@ -38,10 +39,14 @@ from _common import (
     RESULTS,
     RunWatcher,
     actor_argv,
+    add_smoke_flag,
     append_csv,
     free_port,
     learner_argv,
     machine_line,
+    smoke_banner,
+    smoke_figures,
+    smoke_out,
     spawn,
     stamp,
     write_json,
@@ -190,13 +195,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--learning-starts", type=int, default=1000)
     parser.add_argument("--nice", type=int, default=5)
     parser.add_argument("--out", type=Path, default=None, help="default bench/results/overhead-STAMP")
+    add_smoke_flag(parser)
     parser.add_argument("--worker", choices=("baseline",), help=argparse.SUPPRESS)
     parser.add_argument("--fill", type=int, default=10_000, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.smoke and not args.worker:
+        smoke_banner("learner_overhead")
+        args.env, args.actor_hz, args.duration_s, args.settle_s = "Pendulum-v1", "100", 3.0, 1.0
+        args.baseline_s, args.learning_starts = 2.0, 200
     if args.worker:
         worker_baseline(args)
         return
-    out = args.out or RESULTS / f"overhead-{stamp()}"
+    out = args.out or (smoke_out("overhead") if args.smoke else RESULTS / f"overhead-{stamp()}")
     out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {machine_line()}", flush=True)
     rates = [float(r) for r in args.actor_hz.split(",") if r.strip()]
@@ -214,6 +224,11 @@ def main(argv: list[str] | None = None) -> None:
         write_json(out / "overhead.json", {"machine": machine_line(), "runs": rows, "baselines": baselines})
         print(
             f"  ratio to SB3 train() alone (mean of the baselines around it): {run['ratio']:.3f}", flush=True
+        )
+    if args.smoke:
+        smoke_figures(
+            "learner_overhead",
+            {k: rows[0][k] for k in ("actor_hz", "updates_per_s", "baseline_updates_per_s", "ratio", "lost")},
         )
     print(f"results in {out}")
 

@@ -28,6 +28,7 @@ Both final models are evaluated by the same code in a fresh process: ``SAC.load(
 
     .venv/bin/python bench/learning_parity.py --env Pendulum-v1 --seeds 0,1,2 --modes ratio,episodic
     .venv/bin/python bench/learning_parity.py --env HalfCheetahBulletEnv-v0 --budget 10000 --modes episodic
+    .venv/bin/python bench/learning_parity.py --smoke   # Pendulum-v1 episodic, 400 steps, 1 seed: SMOKE
 """
 
 from __future__ import annotations
@@ -47,12 +48,17 @@ from _common import (
     RESULTS,
     RunWatcher,
     actor_argv,
+    add_smoke_flag,
     append_csv,
     free_port,
     learner_argv,
     machine_line,
     read_json,
     run_json_script,
+    smoke_banner,
+    smoke_figures,
+    smoke_out,
+    smoke_require,
     spawn,
     write_json,
 )
@@ -455,6 +461,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--nice", type=int, default=5)
     parser.add_argument("--job-timeout-s", type=float, default=5400.0)
     parser.add_argument("--out", type=Path, default=None, help="default bench/results/parity-ENV")
+    add_smoke_flag(parser)
     parser.add_argument("--worker", choices=("sb3", "eval", "calibrate"), help=argparse.SUPPRESS)
     parser.add_argument("--entry", help=argparse.SUPPRESS)
     parser.add_argument("--model", help=argparse.SUPPRESS)
@@ -465,6 +472,17 @@ def main(argv: list[str] | None = None) -> None:
     if args.worker:
         {"sb3": worker_sb3, "eval": worker_eval, "calibrate": worker_calibrate}[args.worker](args)
         return
+    if args.smoke:
+        smoke_banner("learning_parity")
+        args.env, args.modes, args.seeds, args.budget, args.learning_starts = (
+            "Pendulum-v1",
+            "episodic",
+            "0",
+            400,
+            100,
+        )
+        args.eval_episodes, args.job_timeout_s = 1, 300.0
+        args.out = args.out or smoke_out("parity")
     zoo = load_entry(args.env)
     zoo_budget = int(zoo["n_timesteps"])
     if args.budget is None:
@@ -497,6 +515,15 @@ def main(argv: list[str] | None = None) -> None:
             except Exception as error:  # keep the other jobs' results
                 print(f"job failed: {error}", file=sys.stderr, flush=True)
     table = report(results, args.env)
+    if args.smoke:
+        smoke_require(len(results) == len(jobs), f"{len(jobs) - len(results)} of {len(jobs)} jobs failed")
+        smoke_figures(
+            "learning_parity",
+            {
+                r["system"]: {k: r.get(k) for k in ("eval_mean", "n_updates", "wall_s", "num_timesteps")}
+                for r in results
+            },
+        )
     write_json(
         args.out / "summary.json",
         {"env": args.env, "machine": machine_line(), "wall_s": time.perf_counter() - started, "modes": table},

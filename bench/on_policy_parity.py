@@ -7,6 +7,7 @@ job, `results.csv`); a rerun with the same `--out` skips finished jobs.
 
     .venv/bin/python bench/on_policy_parity.py --algo ppo --env Pendulum-v1 --seeds 0,1,2
     .venv/bin/python bench/on_policy_parity.py --algo a2c --env Pendulum-v1 --budget 200000
+    .venv/bin/python bench/on_policy_parity.py --smoke   # A2C Pendulum-v1, 2 workers, 400 steps: SMOKE
 """
 
 from __future__ import annotations
@@ -19,7 +20,18 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from _common import RESULTS, append_csv, machine_line, read_json, write_json
+from _common import (
+    RESULTS,
+    add_smoke_flag,
+    append_csv,
+    machine_line,
+    read_json,
+    smoke_banner,
+    smoke_figures,
+    smoke_out,
+    smoke_require,
+    write_json,
+)
 from _on_policy_jobs import Job, evaluate, mean_std, sb3_job, steady_job
 from _zoo_on_policy import load_entry
 
@@ -105,6 +117,31 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--nice", type=int, default=5)
     parser.add_argument("--job-timeout-s", type=float, default=5400.0)
     parser.add_argument("--out", type=Path, default=None)
+    add_smoke_flag(parser)
+
+
+def apply_smoke(args: argparse.Namespace, name: str) -> None:
+    """--smoke for the on-policy benchmarks: A2C on Pendulum-v1 (8-step rounds, normalization) with 2
+    workers, 400 steps, one seed, one evaluation episode, results in a temporary folder."""
+    smoke_banner(name)
+    args.algo, args.env, args.seeds, args.budget, args.eval_episodes = "a2c", "Pendulum-v1", "0", 400, 1
+    args.jobs, args.control_hz, args.job_timeout_s = 1, 0.0, 300.0
+    args.out = args.out or smoke_out(name)
+
+
+def smoke_report(name: str, results: list[dict[str, Any]], expected: int) -> None:
+    """Fail unless every job finished; print their figures labelled as smoke figures."""
+    smoke_require(len(results) == expected, f"{expected - len(results)} of {expected} jobs failed")
+    keys = ("num_timesteps", "wall_s", "eval_mean", "eval_continuity_cost", "train_continuity_cost")
+    smoke_figures(
+        name,
+        {
+            f"{r['system']}{'-shared' if r.get('shared_noise') else ''}-n{r['workers']}": {
+                k: r.get(k) for k in keys
+            }
+            for r in results
+        },
+    )
 
 
 def seeds_of(text: str) -> list[int]:
@@ -144,6 +181,9 @@ def main(argv: list[str] | None = None) -> None:
     add_common_arguments(parser)
     parser.add_argument("--workers", type=int, default=None, help="default: the entry's n_envs")
     args = parser.parse_args(argv)
+    if args.smoke:
+        apply_smoke(args, "on_policy_parity")
+        args.workers = 2
     entry = load_entry(args.algo, args.env)
     budget = args.budget or int(entry["n_timesteps"])
     workers = args.workers or int(entry.get("n_envs", 1))
@@ -163,6 +203,8 @@ def main(argv: list[str] | None = None) -> None:
     results = runner.run_all(jobs, args.jobs)
     print(f"\n{args.algo} {args.env}, {budget} steps, {workers} workers: deterministic eval return")
     table = summarize(results, "system")
+    if args.smoke:
+        smoke_report("on_policy_parity", results, len(jobs))
     write_json(
         out / "summary.json",
         {

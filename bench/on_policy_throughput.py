@@ -5,6 +5,7 @@ a fixed control rate (a smaller budget, `--paced-budget`). Steady's wall time ru
 learner to its exit (process starts included); SB3's is `learn()` alone.
 
     .venv/bin/python bench/on_policy_throughput.py --algo ppo --env Pendulum-v1 --workers 4
+    .venv/bin/python bench/on_policy_throughput.py --smoke   # A2C Pendulum-v1, 2 workers, 400 steps: SMOKE
 """
 
 from __future__ import annotations
@@ -13,9 +14,9 @@ import argparse
 import time
 from typing import Any
 
-from _common import RESULTS, machine_line, write_json
+from _common import RESULTS, machine_line, smoke_figures, write_json
 from _on_policy_jobs import Job
-from on_policy_parity import Runner, add_common_arguments
+from on_policy_parity import Runner, add_common_arguments, apply_smoke
 
 
 def _barrier(result: dict[str, Any]) -> dict[str, Any]:
@@ -40,6 +41,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--paced-budget", type=int, default=12288, help="budget of the paced Steady runs")
     parser.set_defaults(seeds="0", budget=65536, eval_episodes=1)
     args = parser.parse_args(argv)
+    if args.smoke:
+        apply_smoke(args, "on_policy_throughput")
+        args.workers, args.rates = 2, "0"
     out = args.out or RESULTS / f"on-policy-throughput-{args.algo}-{args.env}-n{args.workers}"
     runner = Runner(out, nice=args.nice, episodes=args.eval_episodes, timeout_s=args.job_timeout_s)
     print(f"machine: {machine_line()}", flush=True)
@@ -83,6 +87,8 @@ def main(argv: list[str] | None = None) -> None:
         out / "summary.json",
         {"machine": machine_line(), "wall_s": time.perf_counter() - started, "rows": rows},
     )
+    if args.smoke:
+        smoke_figures("on_policy_throughput", rows)
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ Median and max over the rounds, in ms. The first round is left out (torch warm-u
 threads as given (``--threads``, default 1 like the tests).
 
     .venv/bin/python bench/on_policy_update.py --rounds 10
+    .venv/bin/python bench/on_policy_update.py --smoke   # 1 timed round per entry: SMOKE figures
 """
 
 from __future__ import annotations
@@ -29,10 +30,12 @@ from typing import Any
 
 import numpy as np
 import torch
-from steady_learner.common.params import A2CParams, PPOParams, load_params_for
+from _common import add_smoke_flag, smoke_banner, smoke_figures
+from steady_learner.common.params import load_params_for
 from steady_learner.on_policy.algorithm import OnPolicyAlgorithm
 from steady_learner.settings import LearnerSettings
 from steady_shared.exploration.strategies import Exploration
+from steady_shared.params.on_policy import A2CParams, PPOParams
 from steady_shared.protocol.messages import BoxSpace, TransitionBatch
 from steady_shared.zenoh.session import ZenohSettings
 
@@ -112,11 +115,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
+    add_smoke_flag(parser)
     args = parser.parse_args()
+    if args.smoke:
+        smoke_banner("on_policy_update")
+        args.rounds = 1
     torch.set_num_threads(args.threads)
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for algo in ("ppo", "a2c"):
-            print(json.dumps(measure(algo, args.rounds, Path(tmp) / algo)))
+            rows.append(measure(algo, args.rounds, Path(tmp) / algo))
+            print(json.dumps(rows[-1]), flush=True)
+    if args.smoke:
+        smoke_figures("on_policy_update", {row["algo"]: row for row in rows})
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ clients of a real steady-router subprocess, `--timesteps` steps; wall time from 
 until it exits, and the learner's transport/transitions counter.
 
     nice -n 10 .venv/bin/python bench/security_overhead.py
+    .venv/bin/python bench/security_overhead.py --smoke   # 1 repeat per arm, 200 puts, 300 steps: SMOKE
 """
 
 from __future__ import annotations
@@ -29,7 +30,19 @@ import time
 from pathlib import Path
 from typing import Any
 
-from _common import RESULTS, free_port, machine_line, read_json, spawn, stamp, write_json
+from _common import (
+    RESULTS,
+    add_smoke_flag,
+    free_port,
+    machine_line,
+    read_json,
+    smoke_banner,
+    smoke_figures,
+    smoke_out,
+    spawn,
+    stamp,
+    write_json,
+)
 
 
 def _secure(folder: Path | None, role: str) -> str | None:
@@ -184,7 +197,11 @@ def main() -> int:
     parser.add_argument("--timesteps", type=int, default=3000)
     parser.add_argument("--skip-training", action="store_true")
     parser.add_argument("--nice", type=int, default=10)
+    add_smoke_flag(parser)
     args = parser.parse_args()
+    if args.smoke:
+        smoke_banner("security_overhead")
+        args.repeats, args.training_repeats, args.messages, args.weights, args.timesteps = 1, 1, 200, 10, 300
     from steady_shared.zenoh.certs import generate
 
     with tempfile.TemporaryDirectory(prefix="steady-security-") as scratch:
@@ -212,6 +229,12 @@ def main() -> int:
         for key in off:
             ratio = on[key] / off[key] if off[key] else float("nan")
             print(f"{part:9s} {key:18s} off {off[key]:12.1f}  on {on[key]:12.1f}  on/off {ratio:.3f}")
+    if args.smoke:
+        write_json(smoke_out("security_overhead") / "security_overhead.json", report)
+        smoke_figures(
+            "security_overhead", {part: report[part] for part in ("transport", "training") if part in report}
+        )
+        return 0
     write_json(RESULTS / f"security_overhead-{stamp()}.json", report)
     return 0
 

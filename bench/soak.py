@@ -13,6 +13,7 @@ process is recorded (samples.csv). At the end the actors and then the learner ar
 
     .venv/bin/python bench/soak.py                               # 1 h, 4 actors
     .venv/bin/python bench/soak.py --duration-s 600 --warmup-s 120
+    .venv/bin/python bench/soak.py --smoke   # 1 actor, 6 s once data flows: SMOKE figures
 """
 
 from __future__ import annotations
@@ -24,7 +25,18 @@ from pathlib import Path
 from typing import Any
 
 from _accounting import account
-from _common import RESULTS, Proc, machine_line, stamp, write_json
+from _common import (
+    RESULTS,
+    Proc,
+    add_smoke_flag,
+    machine_line,
+    smoke_banner,
+    smoke_figures,
+    smoke_out,
+    smoke_require,
+    stamp,
+    write_json,
+)
 from _faults import RunShape, Topology, add_run_arguments, prepare_run
 
 NEVER = 10**9
@@ -85,8 +97,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hz", type=float, default=50.0)
     parser.add_argument("--buffer-size", type=int, default=20000)
     add_run_arguments(parser, out_default="soak-STAMP")
+    add_smoke_flag(parser)
     args = parser.parse_args(argv)
     prepare_run(args)
+    if args.smoke:
+        smoke_banner("soak")
+        args.duration_s, args.warmup_s, args.sample_s = 6.0, 2.0, 1.0
+        args.actors, args.hz, args.buffer_size = 1, 100.0, 1000
+        args.out = args.out or smoke_out("soak")
     if args.warmup_s >= args.duration_s:
         parser.error(f"--warmup-s ({args.warmup_s}) must be shorter than --duration-s ({args.duration_s})")
     out = args.out or RESULTS / f"soak-{stamp()}"
@@ -104,6 +122,10 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     try:
         topo.start()
+        if args.smoke:  # the clock starts once data flows, so that process starts do not eat the run
+            assert topo.wire is not None
+            smoke_require(topo.wire.wait_for(100, timeout_s=120, alive=topo.gone), "no data on the wire")
+            started = time.monotonic()
         names = list(_processes(topo))
         next_sample = started
         while time.monotonic() - started < args.duration_s:
@@ -154,6 +176,20 @@ def main(argv: list[str] | None = None) -> int:
         f"{acc['actor_pending']}; exit codes {result['exit_codes']}"
     )
     print(f"results in {out}")
+    if args.smoke:
+        smoke_require(acc["in_buffer"] > 0, "nothing reached the learner's buffer")
+        smoke_figures(
+            "soak",
+            {
+                "memory": {
+                    r["process"]: {k: r[k] for k in ("start_mib", "end_mib", "growth_pct")}
+                    for r in result["memory"]
+                },
+                "accounting": {
+                    k: acc[k] for k in ("produced", "on_wire", "in_buffer", "lost_raw", "unexplained")
+                },
+            },
+        )
     return 0
 
 

@@ -25,6 +25,7 @@ thread, decode and `SACActorPolicy.from_arrays`) and polls `take_weights()` ever
 of `publish()` (learner-side export and encode included) and installed - return of `publish()`.
 
     .venv/bin/python bench/transport.py --senders 1,2 --batches 100000 --publishes 300
+    .venv/bin/python bench/transport.py --smoke   # 1 sender x 200 batches, 5 publishes: SMOKE figures
 """
 
 from __future__ import annotations
@@ -41,12 +42,17 @@ import numpy as np
 from _common import (
     RESULTS,
     RunWatcher,
+    add_smoke_flag,
     append_csv,
     endpoint,
     free_port,
     learner_argv,
     machine_line,
     read_json,
+    smoke_banner,
+    smoke_figures,
+    smoke_out,
+    smoke_require,
     spawn,
     stamp,
     write_json,
@@ -204,6 +210,7 @@ def worker_publisher(args: argparse.Namespace) -> None:
     from _zoo import spaces_env
     from stable_baselines3 import SAC
     from steady_learner.publish import WeightsPublisher
+    from steady_learner.sac.export import export_actor
     from steady_shared.protocol.keys import Keys
     from steady_shared.zenoh.session import ZenohSettings, open_session
 
@@ -225,7 +232,8 @@ def worker_publisher(args: argparse.Namespace) -> None:
     sizes = []
     for _ in range(args.warmup + args.publishes):
         started = time.perf_counter()
-        version = publisher.publish(model)
+        arrays, config = export_actor(model)  # what the learner's SAC export() does before publish()
+        version = publisher.publish(arrays, config.to_dict(), num_timesteps=0, n_updates=0)
         times[version] = (started, time.perf_counter())
         assert publisher.latest is not None
         sizes.append(len(publisher.latest))
@@ -308,7 +316,7 @@ def throughput(args: argparse.Namespace, senders: int, out: Path) -> dict[str, A
         nice=args.nice,
     )
     watcher = RunWatcher(run_id, port)
-    start_at = time.perf_counter() + 8.0  # all senders start together, after their hello
+    start_at = time.perf_counter() + args.start_delay_s  # all senders start together, after their hello
     release = run_dir / "senders.release"
     procs = [
         spawn(
@@ -509,6 +517,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--interval-s", type=float, default=0.05, help="pause between publishes")
     parser.add_argument("--nice", type=int, default=5)
     parser.add_argument("--out", type=Path, default=None, help="default bench/results/transport-STAMP")
+    add_smoke_flag(parser)
     parser.add_argument("--worker", choices=("sender", "receiver", "publisher"), help=argparse.SUPPRESS)
     parser.add_argument("--run-id", help=argparse.SUPPRESS)
     parser.add_argument("--actor-id", help=argparse.SUPPRESS)
@@ -520,12 +529,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--release-file", help=argparse.SUPPRESS)
     parser.add_argument("--result-file", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    args.start_delay_s = 8.0
+    if args.smoke:
+        smoke_banner("transport")
+        args.senders, args.batches, args.buffer_size = "1", 200, 20_000
+        args.publishes, args.warmup, args.interval_s, args.start_delay_s = 5, 2, 0.02, 1.0
     if args.worker:
         {"sender": worker_sender, "receiver": worker_receiver, "publisher": worker_publisher}[args.worker](
             args
         )
         return
-    out = args.out or RESULTS / f"transport-{stamp()}"
+    out = args.out or (smoke_out("transport") if args.smoke else RESULTS / f"transport-{stamp()}")
     out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {machine_line()}", flush=True)
     results: dict[str, Any] = {"machine": machine_line(), "throughput": [], "weights": None}
@@ -541,6 +555,26 @@ def main(argv: list[str] | None = None) -> None:
     if rates:
         lost = sum(r["lost"] + r["duplicates"] for r in results["throughput"])
         print(f"best received rate {max(rates):,.0f} transitions/s (aim >= 50,000), lost+duplicates {lost}")
+    if args.smoke:
+        weights = results["weights"]
+        for row in results["throughput"]:
+            smoke_require(row["learner_transitions"] == row["sent_transitions"], f"learner counted {row}")
+        smoke_require(weights["installed"] > 0, "no weights version installed on the receiving side")
+        smoke_figures(
+            "transport",
+            {
+                "throughput": [
+                    {
+                        k: row[k]
+                        for k in ("senders", "sent_transitions", "send_rate", "learner_transitions", "lost")
+                    }
+                    for row in results["throughput"]
+                ],
+                "weights_installed": weights["installed"],
+                "weights_missed": weights["missed"],
+                "weights_latency_from_publish_start_ms": weights["latency_from_publish_start_ms"],
+            },
+        )
     print(f"results in {out}")
 
 

@@ -19,6 +19,7 @@ handshake included). Ratios are Steady / SB3. Both final models are then evaluat
 learning_parity.py (10 deterministic episodes on plain Pendulum-v1, seed 10000 + seed).
 
     .venv/bin/python bench/wall_clock.py --episodes 10 --hz 30
+    .venv/bin/python bench/wall_clock.py --smoke   # 1 episode at 100 Hz, 2 eval episodes: SMOKE figures
 """
 
 from __future__ import annotations
@@ -38,11 +39,15 @@ from _common import (
     RESULTS,
     RunWatcher,
     actor_argv,
+    add_smoke_flag,
     append_csv,
     free_port,
     learner_argv,
     machine_line,
     read_json,
+    smoke_banner,
+    smoke_figures,
+    smoke_out,
     spawn,
     stamp,
     write_json,
@@ -70,11 +75,11 @@ def worker_sb3(args: argparse.Namespace) -> None:
     print(json.dumps({"learn_start": started, "learn_end": done, "n_updates": int(model._n_updates)}))
 
 
-def evaluate(model: str, seed: int, nice: int) -> float:
-    """Mean deterministic return over 10 episodes, with learning_parity.py's evaluation worker."""
+def evaluate(model: str, seed: int, nice: int, episodes: int = 10) -> float:
+    """Mean deterministic return over `episodes` episodes, with learning_parity.py's evaluation worker."""
     prefix = ["nice", "-n", str(nice)] if nice else []
     argv = [str(BENCH / "learning_parity.py"), "--worker", "eval", "--env", ENV_ID, "--model", model]
-    argv += ["--seed", str(10_000 + seed), "--episodes", "10"]
+    argv += ["--seed", str(10_000 + seed), "--episodes", str(episodes)]
     proc = subprocess.run(
         [*prefix, PYTHON, *argv], capture_output=True, text=True, cwd=str(REPO), timeout=600
     )
@@ -197,6 +202,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", default="0", help="comma-separated; each seed runs SB3 then Steady")
     parser.add_argument("--nice", type=int, default=5)
     parser.add_argument("--out", type=Path, default=None, help="default bench/results/wallclock-STAMP")
+    parser.add_argument("--eval-episodes", type=int, default=10, help="deterministic evaluation episodes")
+    add_smoke_flag(parser)
     parser.add_argument("--worker", choices=("sb3",), help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--model", help=argparse.SUPPRESS)
@@ -204,7 +211,10 @@ def main(argv: list[str] | None = None) -> None:
     if args.worker:
         worker_sb3(args)
         return
-    out = args.out or RESULTS / f"wallclock-{stamp()}"
+    if args.smoke:
+        smoke_banner("wall_clock")
+        args.episodes, args.hz, args.seeds, args.eval_episodes = 1, 100.0, "0", 2
+    out = args.out or (smoke_out("wallclock") if args.smoke else RESULTS / f"wallclock-{stamp()}")
     out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {machine_line()}", flush=True)
     steps = args.episodes * EPISODE_STEPS
@@ -214,7 +224,7 @@ def main(argv: list[str] | None = None) -> None:
         pair = {}
         for system, runner in (("sb3", run_sb3), ("steady", run_steady)):
             row = runner(args, out, seed)
-            row["eval_mean"] = evaluate(row["model"], seed, args.nice)
+            row["eval_mean"] = evaluate(row["model"], seed, args.nice, args.eval_episodes)
             pair[system] = row
             rows.append(row)
             append_csv(out / "wall_clock.csv", {k: v for k, v in row.items() if not isinstance(v, list)})
@@ -229,6 +239,11 @@ def main(argv: list[str] | None = None) -> None:
             f"seed {seed}: Steady / SB3 = {pair['steady']['loop_s'] / pair['sb3']['loop_s']:.3f} (loop), "
             f"{pair['steady']['process_s'] / pair['sb3']['process_s']:.3f} (spawn to model)",
             flush=True,
+        )
+    if args.smoke:
+        smoke_figures(
+            "wall_clock",
+            {r["system"]: {k: r[k] for k in ("loop_s", "process_s", "n_updates", "eval_mean")} for r in rows},
         )
     print(f"results in {out}")
 
