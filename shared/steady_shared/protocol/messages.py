@@ -403,7 +403,7 @@ class LearnerStatus:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class BatchAck:
-    """The learner's acknowledgement of one actor's batches (version 3 only).
+    """The learner's acknowledgement of one actor's batches (version 3 or later).
 
     Every batch of ``actor_id``'s ``incarnation`` with ``seq < next_seq`` is stored durably (written
     to the learner's write-ahead log, or refused for its content and counted): the actor forgets them.
