@@ -34,20 +34,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+import _smoke as smoke
 from _common import (
     RESULTS,
     RunWatcher,
     actor_argv,
-    add_smoke_flag,
     append_csv,
     free_port,
     learner_argv,
     machine_line,
     read_json,
-    smoke_banner,
-    smoke_figures,
-    smoke_out,
-    smoke_require,
     spawn,
     stamp,
     write_json,
@@ -169,16 +165,16 @@ def main(argv: list[str] | None = None) -> None:
         default="",
         help="';'-separated extra actor flag sets to compare, e.g. ';--rt-priority 50' (default: none)",
     )
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     args = parser.parse_args(argv)
     if args.smoke:
-        smoke_banner("actor_jitter")
+        smoke.banner("actor_jitter")
         args.env, args.rates, args.conditions, args.duration_s = "Pendulum-v1", "100", "busy", 3.0
         args.hogs, args.actor_variants = 0, ""
     conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
     if not set(conditions) <= set(CONDITIONS):
         parser.error(f"--conditions must be from {', '.join(CONDITIONS)}")
-    out = args.out or (smoke_out("jitter") if args.smoke else RESULTS / f"jitter-{stamp()}")
+    out = args.out or (smoke.out("jitter") if args.smoke else RESULTS / f"jitter-{stamp()}")
     out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {machine_line()}", flush=True)
     results = []
@@ -193,8 +189,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"worst p99 deviation {worst:.3f} ms (aim < 1 ms); results in {out}")
     if args.smoke:
         row = results[0]
-        smoke_require(row["steps"] == 300, f"the actor ran {row['steps']} of 300 steps")
-        smoke_figures(
+        smoke.require(row["steps"] == 300, f"the actor ran {row['steps']} of 300 steps")
+        smoke.figures(
             "actor_jitter",
             {
                 k: row[k]

@@ -21,10 +21,10 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import _smoke as smoke
 import gymnasium as gym
 import numpy as np
 import torch
-from _common import add_smoke_flag, smoke_banner, smoke_figures, smoke_require
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from steady_learner.sac.export import action_bounds, export_actor
@@ -85,10 +85,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sample-freq", type=int, default=8, help="gSDE resample interval in steps")
     parser.add_argument("--torch-threads", type=int, default=1, help="torch intra-op threads for SB3")
     parser.add_argument("--seed", type=int, default=0)
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     args = parser.parse_args(argv)
     if args.smoke:
-        smoke_banner("actor_step_cost")
+        smoke.banner("actor_step_cost")
         args.iterations, args.warmup = 200, 20
     if args.iterations < 1 or args.warmup < 0:
         parser.error("--iterations must be >= 1 and --warmup >= 0")
@@ -154,8 +154,8 @@ def main(argv: list[str] | None = None) -> None:
         f"mean x{sb3_us.mean() / np_us.mean():.1f}"
     )
     if args.smoke:
-        smoke_require(diff < 1e-4, f"numpy and SB3 actions differ by {diff:.2e}")
-        smoke_figures(
+        smoke.require(diff < 1e-4, f"numpy and SB3 actions differ by {diff:.2e}")
+        smoke.figures(
             "actor_step_cost",
             {
                 "max_action_difference": diff,

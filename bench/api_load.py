@@ -50,20 +50,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import _smoke as smoke
 import httpx
 import numpy as np
 from _common import (
     RESULTS,
     Proc,
-    add_smoke_flag,
     append_csv,
     endpoint,
     free_port,
     machine_line,
-    smoke_banner,
-    smoke_figures,
-    smoke_out,
-    smoke_require,
     spawn,
     stamp,
     write_json,
@@ -685,10 +681,10 @@ def main() -> None:
     )
     parser.add_argument("--step-s", type=float, default=5.0, help="Seconds of publishing per rate.")
     parser.add_argument("--settle-s", type=float, default=60.0, help="Most seconds to wait for the database.")
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     args = parser.parse_args()
     if args.smoke:
-        smoke_banner("api_load")
+        smoke.banner("api_load")
         args.part, args.rates, args.duration_s, args.quiet_s, args.control_hz = (
             "both",
             [20.0],
@@ -698,7 +694,7 @@ def main() -> None:
         )
         args.episode_rates, args.status_rates, args.step_s, args.settle_s = [50.0], [20.0], 1.0, 30.0
 
-    out = smoke_out("api-load") if args.smoke else RESULTS / f"api-load-{stamp()}"
+    out = smoke.out("api-load") if args.smoke else RESULTS / f"api-load-{stamp()}"
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {"machine": machine_line(), "args": vars(args)}
     print(results["machine"], flush=True)
@@ -714,8 +710,8 @@ def main() -> None:
     print(f"\nresults: {out}")
     if args.smoke:
         level = results["load"]["levels"][0]
-        smoke_require(level["latency"][-1]["requests"] > 0, "no REST request was answered")
-        smoke_figures(
+        smoke.require(level["latency"][-1]["requests"] > 0, "no REST request was answered")
+        smoke.figures(
             "api_load",
             {
                 "rest": {k: level[k] for k in ("rate_offered", "rate_achieved", "api_cpu_ms_per_request")},

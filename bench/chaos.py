@@ -39,15 +39,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import _smoke as smoke
 from _accounting import account, table
 from _common import (
     RESULTS,
-    add_smoke_flag,
     machine_line,
-    smoke_banner,
-    smoke_figures,
-    smoke_out,
-    smoke_require,
     stamp,
     write_json,
 )
@@ -197,12 +193,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint-every", type=int, default=None, help="learner checkpoint interval")
     parser.add_argument("--lease-ms", type=int, default=None, help="Zenoh link lease (default Zenoh's)")
     add_run_arguments(parser, out_default="chaos-STAMP")
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     args = parser.parse_args(argv)
     if args.smoke:
-        smoke_banner("chaos")
+        smoke.banner("chaos")
         args.scenarios, args.budget, args.actors, args.hz, args.checkpoint_every = "d", 600, 2, 100.0, 200
-        args.out = args.out or smoke_out("chaos")
+        args.out = args.out or smoke.out("chaos")
     prepare_run(args)
     keys = [k.strip() for k in args.scenarios.split(",") if k.strip()]
     unknown = [k for k in keys if k not in SCENARIOS]
@@ -236,8 +232,8 @@ def main(argv: list[str] | None = None) -> int:
     (out / "table.md").write_text(table([r for r in results["rows"] if "error" not in r]) + "\n")
     print(f"results in {out}")
     if args.smoke:
-        smoke_require(not any("error" in r for r in results["rows"]), "a scenario failed")
-        smoke_figures(
+        smoke.require(not any("error" in r for r in results["rows"]), "a scenario failed")
+        smoke.figures(
             "chaos",
             {
                 r["scenario"]: {

@@ -31,8 +31,8 @@ import timeit
 from collections.abc import Callable
 from typing import Annotated, Any
 
+import _smoke as smoke
 import numpy as np
-from _common import add_smoke_flag, smoke_banner, smoke_figures
 from steady_shared.protocol.codec import decode, encode
 from steady_shared.protocol.messages import Message, PolicyWeights, TransitionBatch
 
@@ -228,10 +228,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--number", type=int, default=2000, help="calls per timing run (weights: /50)")
     parser.add_argument("--repeat", type=int, default=7, help="timing runs; the best one counts")
     parser.add_argument("--json", help="also write the figures to this file")
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     args = parser.parse_args(argv)
     if args.smoke:
-        smoke_banner("codec")
+        smoke.banner("codec")
         args.number, args.repeat = 50, 2
 
     cases: dict[str, Message] = {
@@ -274,7 +274,7 @@ def main(argv: list[str] | None = None) -> None:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)
     if args.smoke:
-        smoke_figures("codec", {row["message"]: row for row in rows})
+        smoke.figures("codec", {row["message"]: row for row in rows})
 
 
 if __name__ == "__main__":

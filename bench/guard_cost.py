@@ -17,9 +17,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import _smoke as smoke
 import numpy as np
 import torch
-from _common import add_smoke_flag, smoke_banner, smoke_figures, smoke_out
 from stable_baselines3.common.logger import configure
 from steady_learner.sac.guard import TrainingGuard
 from steady_learner.sac.model import build_sac
@@ -86,18 +86,18 @@ def main() -> None:
     parser.add_argument("--chunk", type=int, default=16)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--logs", type=Path, default=Path("/tmp/steady-guard-cost"))
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     args = parser.parse_args()
     if args.smoke:
-        smoke_banner("guard_cost")
-        args.repeats, args.chunk, args.logs = 3, 2, smoke_out("guard_cost")
+        smoke.banner("guard_cost")
+        args.repeats, args.chunk, args.logs = 3, 2, smoke.out("guard_cost")
     torch.set_num_threads(args.threads)
     rows = []
     for net_arch, obs_dim, act_dim in (([400, 300], 26, 6), ([64, 64], 3, 1)):
         rows.append(measure(net_arch, obs_dim, act_dim, args.repeats, args.chunk, args.logs))
         print(json.dumps(rows[-1]), flush=True)
     if args.smoke:
-        smoke_figures("guard_cost", {str(row["net_arch"]): row for row in rows})
+        smoke.figures("guard_cost", {str(row["net_arch"]): row for row in rows})
 
 
 if __name__ == "__main__":

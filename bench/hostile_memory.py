@@ -22,16 +22,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import _smoke as smoke
 import numpy as np
 import zenoh
 from _common import (
-    add_smoke_flag,
     endpoint,
     free_port,
     learner_argv,
-    smoke_banner,
-    smoke_figures,
-    smoke_require,
     spawn,
 )
 from steady_shared.protocol.codec import decode, encode
@@ -98,11 +95,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-message-bytes", type=int, default=None)
     parser.add_argument("--out", type=Path, default=None)
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     args = parser.parse_args()
     gaps, big_payloads, pause_s = 50, 200, 3.0
     if args.smoke:
-        smoke_banner("hostile_memory")
+        smoke.banner("hostile_memory")
         gaps, big_payloads, pause_s = 5, 10, 1.0
     port = free_port()
     with tempfile.TemporaryDirectory() as tmp:
@@ -168,8 +165,8 @@ def main() -> None:
     line = json.dumps(result)
     print(line)
     if args.smoke:
-        smoke_require(int(result["rejected_oversized"]) > 0, "no oversized payload was counted as rejected")
-        smoke_figures("hostile_memory", result)
+        smoke.require(int(result["rejected_oversized"]) > 0, "no oversized payload was counted as rejected")
+        smoke.figures("hostile_memory", result)
     if args.out:
         args.out.write_text(line + "\n")
 

@@ -33,20 +33,17 @@ import time
 from pathlib import Path
 from typing import Any
 
+import _smoke as smoke
 from _common import (
     PYTHON,
     REPO,
     RESULTS,
     RunWatcher,
     actor_argv,
-    add_smoke_flag,
     append_csv,
     free_port,
     learner_argv,
     machine_line,
-    smoke_banner,
-    smoke_figures,
-    smoke_out,
     spawn,
     stamp,
     write_json,
@@ -195,18 +192,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--learning-starts", type=int, default=1000)
     parser.add_argument("--nice", type=int, default=5)
     parser.add_argument("--out", type=Path, default=None, help="default bench/results/overhead-STAMP")
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     parser.add_argument("--worker", choices=("baseline",), help=argparse.SUPPRESS)
     parser.add_argument("--fill", type=int, default=10_000, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.smoke and not args.worker:
-        smoke_banner("learner_overhead")
+        smoke.banner("learner_overhead")
         args.env, args.actor_hz, args.duration_s, args.settle_s = "Pendulum-v1", "100", 3.0, 1.0
         args.baseline_s, args.learning_starts = 2.0, 200
     if args.worker:
         worker_baseline(args)
         return
-    out = args.out or (smoke_out("overhead") if args.smoke else RESULTS / f"overhead-{stamp()}")
+    out = args.out or (smoke.out("overhead") if args.smoke else RESULTS / f"overhead-{stamp()}")
     out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {machine_line()}", flush=True)
     rates = [float(r) for r in args.actor_hz.split(",") if r.strip()]
@@ -226,7 +223,7 @@ def main(argv: list[str] | None = None) -> None:
             f"  ratio to SB3 train() alone (mean of the baselines around it): {run['ratio']:.3f}", flush=True
         )
     if args.smoke:
-        smoke_figures(
+        smoke.figures(
             "learner_overhead",
             {k: rows[0][k] for k in ("actor_hz", "updates_per_s", "baseline_updates_per_s", "ratio", "lost")},
         )

@@ -44,21 +44,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import _smoke as smoke
 from _common import (
     RESULTS,
     RunWatcher,
     actor_argv,
-    add_smoke_flag,
     append_csv,
     free_port,
     learner_argv,
     machine_line,
     read_json,
     run_json_script,
-    smoke_banner,
-    smoke_figures,
-    smoke_out,
-    smoke_require,
     spawn,
     write_json,
 )
@@ -461,7 +457,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--nice", type=int, default=5)
     parser.add_argument("--job-timeout-s", type=float, default=5400.0)
     parser.add_argument("--out", type=Path, default=None, help="default bench/results/parity-ENV")
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     parser.add_argument("--worker", choices=("sb3", "eval", "calibrate"), help=argparse.SUPPRESS)
     parser.add_argument("--entry", help=argparse.SUPPRESS)
     parser.add_argument("--model", help=argparse.SUPPRESS)
@@ -473,7 +469,7 @@ def main(argv: list[str] | None = None) -> None:
         {"sb3": worker_sb3, "eval": worker_eval, "calibrate": worker_calibrate}[args.worker](args)
         return
     if args.smoke:
-        smoke_banner("learning_parity")
+        smoke.banner("learning_parity")
         args.env, args.modes, args.seeds, args.budget, args.learning_starts = (
             "Pendulum-v1",
             "episodic",
@@ -482,7 +478,7 @@ def main(argv: list[str] | None = None) -> None:
             100,
         )
         args.eval_episodes, args.job_timeout_s = 1, 300.0
-        args.out = args.out or smoke_out("parity")
+        args.out = args.out or smoke.out("parity")
     zoo = load_entry(args.env)
     zoo_budget = int(zoo["n_timesteps"])
     if args.budget is None:
@@ -516,8 +512,8 @@ def main(argv: list[str] | None = None) -> None:
                 print(f"job failed: {error}", file=sys.stderr, flush=True)
     table = report(results, args.env)
     if args.smoke:
-        smoke_require(len(results) == len(jobs), f"{len(jobs) - len(results)} of {len(jobs)} jobs failed")
-        smoke_figures(
+        smoke.require(len(results) == len(jobs), f"{len(jobs) - len(results)} of {len(jobs)} jobs failed")
+        smoke.figures(
             "learning_parity",
             {
                 r["system"]: {k: r.get(k) for k in ("eval_mean", "n_updates", "wall_s", "num_timesteps")}

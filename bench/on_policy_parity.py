@@ -20,16 +20,12 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import _smoke as smoke
 from _common import (
     RESULTS,
-    add_smoke_flag,
     append_csv,
     machine_line,
     read_json,
-    smoke_banner,
-    smoke_figures,
-    smoke_out,
-    smoke_require,
     write_json,
 )
 from _on_policy_jobs import Job, evaluate, mean_std, sb3_job, steady_job
@@ -117,23 +113,23 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--nice", type=int, default=5)
     parser.add_argument("--job-timeout-s", type=float, default=5400.0)
     parser.add_argument("--out", type=Path, default=None)
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
 
 
 def apply_smoke(args: argparse.Namespace, name: str) -> None:
     """--smoke for the on-policy benchmarks: A2C on Pendulum-v1 (8-step rounds, normalization) with 2
     workers, 400 steps, one seed, one evaluation episode, results in a temporary folder."""
-    smoke_banner(name)
+    smoke.banner(name)
     args.algo, args.env, args.seeds, args.budget, args.eval_episodes = "a2c", "Pendulum-v1", "0", 400, 1
     args.jobs, args.control_hz, args.job_timeout_s = 1, 0.0, 300.0
-    args.out = args.out or smoke_out(name)
+    args.out = args.out or smoke.out(name)
 
 
 def smoke_report(name: str, results: list[dict[str, Any]], expected: int) -> None:
     """Fail unless every job finished; print their figures labelled as smoke figures."""
-    smoke_require(len(results) == expected, f"{expected - len(results)} of {expected} jobs failed")
+    smoke.require(len(results) == expected, f"{expected - len(results)} of {expected} jobs failed")
     keys = ("num_timesteps", "wall_s", "eval_mean", "eval_continuity_cost", "train_continuity_cost")
-    smoke_figures(
+    smoke.figures(
         name,
         {
             f"{r['system']}{'-shared' if r.get('shared_noise') else ''}-n{r['workers']}": {

@@ -14,7 +14,8 @@ import argparse
 import time
 from typing import Any
 
-from _common import RESULTS, machine_line, smoke_figures, write_json
+import _smoke as smoke
+from _common import RESULTS, machine_line, write_json
 from _on_policy_jobs import Job
 from on_policy_parity import Runner, add_common_arguments, apply_smoke
 
@@ -88,7 +89,7 @@ def main(argv: list[str] | None = None) -> None:
         {"machine": machine_line(), "wall_s": time.perf_counter() - started, "rows": rows},
     )
     if args.smoke:
-        smoke_figures("on_policy_throughput", rows)
+        smoke.figures("on_policy_throughput", rows)
 
 
 if __name__ == "__main__":

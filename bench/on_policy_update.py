@@ -28,9 +28,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+import _smoke as smoke
 import numpy as np
 import torch
-from _common import add_smoke_flag, smoke_banner, smoke_figures
 from steady_learner.common.params import load_params_for
 from steady_learner.on_policy.algorithm import OnPolicyAlgorithm
 from steady_learner.settings import LearnerSettings
@@ -115,10 +115,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     args = parser.parse_args()
     if args.smoke:
-        smoke_banner("on_policy_update")
+        smoke.banner("on_policy_update")
         args.rounds = 1
     torch.set_num_threads(args.threads)
     rows = []
@@ -127,7 +127,7 @@ def main() -> None:
             rows.append(measure(algo, args.rounds, Path(tmp) / algo))
             print(json.dumps(rows[-1]), flush=True)
     if args.smoke:
-        smoke_figures("on_policy_update", {row["algo"]: row for row in rows})
+        smoke.figures("on_policy_update", {row["algo"]: row for row in rows})
 
 
 if __name__ == "__main__":

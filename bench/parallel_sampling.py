@@ -12,7 +12,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from _common import RESULTS, machine_line, smoke_require, write_json
+import _smoke as smoke
+from _common import RESULTS, machine_line, write_json
 from _on_policy_jobs import Job
 from _zoo_on_policy import load_entry
 from on_policy_parity import Runner, add_common_arguments, apply_smoke, seeds_of, smoke_report, summarize
@@ -53,7 +54,7 @@ def main(argv: list[str] | None = None) -> None:
         ]
         results = runner.run_all(jobs, args.jobs)
         if args.smoke:
-            smoke_require(len(results) == len(jobs), f"{len(jobs) - len(results)} of {len(jobs)} jobs failed")
+            smoke.require(len(results) == len(jobs), f"{len(jobs) - len(results)} of {len(jobs)} jobs failed")
         everything += results
         print(f"\n{args.algo} {args.env}, {budget} steps, {workers} workers (shared_noise False / True):")
         table[workers] = summarize(results, "shared_noise")

@@ -30,15 +30,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+import _smoke as smoke
 from _common import (
     RESULTS,
-    add_smoke_flag,
     free_port,
     machine_line,
     read_json,
-    smoke_banner,
-    smoke_figures,
-    smoke_out,
     spawn,
     stamp,
     write_json,
@@ -197,10 +194,10 @@ def main() -> int:
     parser.add_argument("--timesteps", type=int, default=3000)
     parser.add_argument("--skip-training", action="store_true")
     parser.add_argument("--nice", type=int, default=10)
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     args = parser.parse_args()
     if args.smoke:
-        smoke_banner("security_overhead")
+        smoke.banner("security_overhead")
         args.repeats, args.training_repeats, args.messages, args.weights, args.timesteps = 1, 1, 200, 10, 300
     from steady_shared.zenoh.certs import generate
 
@@ -230,8 +227,8 @@ def main() -> int:
             ratio = on[key] / off[key] if off[key] else float("nan")
             print(f"{part:9s} {key:18s} off {off[key]:12.1f}  on {on[key]:12.1f}  on/off {ratio:.3f}")
     if args.smoke:
-        write_json(smoke_out("security_overhead") / "security_overhead.json", report)
-        smoke_figures(
+        write_json(smoke.out("security_overhead") / "security_overhead.json", report)
+        smoke.figures(
             "security_overhead", {part: report[part] for part in ("transport", "training") if part in report}
         )
         return 0

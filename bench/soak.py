@@ -24,16 +24,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+import _smoke as smoke
 from _accounting import account
 from _common import (
     RESULTS,
     Proc,
-    add_smoke_flag,
     machine_line,
-    smoke_banner,
-    smoke_figures,
-    smoke_out,
-    smoke_require,
     stamp,
     write_json,
 )
@@ -97,14 +93,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hz", type=float, default=50.0)
     parser.add_argument("--buffer-size", type=int, default=20000)
     add_run_arguments(parser, out_default="soak-STAMP")
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     args = parser.parse_args(argv)
     prepare_run(args)
     if args.smoke:
-        smoke_banner("soak")
+        smoke.banner("soak")
         args.duration_s, args.warmup_s, args.sample_s = 6.0, 2.0, 1.0
         args.actors, args.hz, args.buffer_size = 1, 100.0, 1000
-        args.out = args.out or smoke_out("soak")
+        args.out = args.out or smoke.out("soak")
     if args.warmup_s >= args.duration_s:
         parser.error(f"--warmup-s ({args.warmup_s}) must be shorter than --duration-s ({args.duration_s})")
     out = args.out or RESULTS / f"soak-{stamp()}"
@@ -124,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         topo.start()
         if args.smoke:  # the clock starts once data flows, so that process starts do not eat the run
             assert topo.wire is not None
-            smoke_require(topo.wire.wait_for(100, timeout_s=120, alive=topo.gone), "no data on the wire")
+            smoke.require(topo.wire.wait_for(100, timeout_s=120, alive=topo.gone), "no data on the wire")
             started = time.monotonic()
         names = list(_processes(topo))
         next_sample = started
@@ -177,8 +173,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"results in {out}")
     if args.smoke:
-        smoke_require(acc["in_buffer"] > 0, "nothing reached the learner's buffer")
-        smoke_figures(
+        smoke.require(acc["in_buffer"] > 0, "nothing reached the learner's buffer")
+        smoke.figures(
             "soak",
             {
                 "memory": {

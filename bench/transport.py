@@ -38,21 +38,17 @@ import zlib
 from pathlib import Path
 from typing import Any
 
+import _smoke as smoke
 import numpy as np
 from _common import (
     RESULTS,
     RunWatcher,
-    add_smoke_flag,
     append_csv,
     endpoint,
     free_port,
     learner_argv,
     machine_line,
     read_json,
-    smoke_banner,
-    smoke_figures,
-    smoke_out,
-    smoke_require,
     spawn,
     stamp,
     write_json,
@@ -517,7 +513,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--interval-s", type=float, default=0.05, help="pause between publishes")
     parser.add_argument("--nice", type=int, default=5)
     parser.add_argument("--out", type=Path, default=None, help="default bench/results/transport-STAMP")
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     parser.add_argument("--worker", choices=("sender", "receiver", "publisher"), help=argparse.SUPPRESS)
     parser.add_argument("--run-id", help=argparse.SUPPRESS)
     parser.add_argument("--actor-id", help=argparse.SUPPRESS)
@@ -531,7 +527,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     args.start_delay_s = 8.0
     if args.smoke:
-        smoke_banner("transport")
+        smoke.banner("transport")
         args.senders, args.batches, args.buffer_size = "1", 200, 20_000
         args.publishes, args.warmup, args.interval_s, args.start_delay_s = 5, 2, 0.02, 1.0
     if args.worker:
@@ -539,7 +535,7 @@ def main(argv: list[str] | None = None) -> None:
             args
         )
         return
-    out = args.out or (smoke_out("transport") if args.smoke else RESULTS / f"transport-{stamp()}")
+    out = args.out or (smoke.out("transport") if args.smoke else RESULTS / f"transport-{stamp()}")
     out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {machine_line()}", flush=True)
     results: dict[str, Any] = {"machine": machine_line(), "throughput": [], "weights": None}
@@ -558,9 +554,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.smoke:
         weights = results["weights"]
         for row in results["throughput"]:
-            smoke_require(row["learner_transitions"] == row["sent_transitions"], f"learner counted {row}")
-        smoke_require(weights["installed"] > 0, "no weights version installed on the receiving side")
-        smoke_figures(
+            smoke.require(row["learner_transitions"] == row["sent_transitions"], f"learner counted {row}")
+        smoke.require(weights["installed"] > 0, "no weights version installed on the receiving side")
+        smoke.figures(
             "transport",
             {
                 "throughput": [

@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import _smoke as smoke
 from _common import (
     BENCH,
     PYTHON,
@@ -39,15 +40,11 @@ from _common import (
     RESULTS,
     RunWatcher,
     actor_argv,
-    add_smoke_flag,
     append_csv,
     free_port,
     learner_argv,
     machine_line,
     read_json,
-    smoke_banner,
-    smoke_figures,
-    smoke_out,
     spawn,
     stamp,
     write_json,
@@ -203,7 +200,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--nice", type=int, default=5)
     parser.add_argument("--out", type=Path, default=None, help="default bench/results/wallclock-STAMP")
     parser.add_argument("--eval-episodes", type=int, default=10, help="deterministic evaluation episodes")
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     parser.add_argument("--worker", choices=("sb3",), help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--model", help=argparse.SUPPRESS)
@@ -212,9 +209,9 @@ def main(argv: list[str] | None = None) -> None:
         worker_sb3(args)
         return
     if args.smoke:
-        smoke_banner("wall_clock")
+        smoke.banner("wall_clock")
         args.episodes, args.hz, args.seeds, args.eval_episodes = 1, 100.0, "0", 2
-    out = args.out or (smoke_out("wallclock") if args.smoke else RESULTS / f"wallclock-{stamp()}")
+    out = args.out or (smoke.out("wallclock") if args.smoke else RESULTS / f"wallclock-{stamp()}")
     out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {machine_line()}", flush=True)
     steps = args.episodes * EPISODE_STEPS
@@ -241,7 +238,7 @@ def main(argv: list[str] | None = None) -> None:
             flush=True,
         )
     if args.smoke:
-        smoke_figures(
+        smoke.figures(
             "wall_clock",
             {r["system"]: {k: r[k] for k in ("loop_s", "process_s", "n_updates", "eval_mean")} for r in rows},
         )

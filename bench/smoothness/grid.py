@@ -41,7 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .._common import add_smoke_flag, smoke_banner, smoke_figures, smoke_out, smoke_require
+from .. import _smoke as smoke
 from . import collect, report, settings
 from .strategies import Strategy, StrategyError, parse_strategies, sort_key
 
@@ -308,7 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--normalize", choices=("best", "minmax"), default="best", help="see report.py")
     parser.add_argument("--dry-run", action="store_true", help="print the commands and exit")
-    add_smoke_flag(parser)
+    smoke.add_flag(parser)
     parser.add_argument("--launcher-module", default="steady_launcher.main", help=argparse.SUPPRESS)  # tests
     return parser
 
@@ -317,12 +317,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.smoke:  # one 400-step gSDE-8 run on Pendulum-v1 with small nets, through steady-local
-        smoke_banner("smoothness")
+        smoke.banner("smoothness")
         args.strategies, args.envs, args.seeds, args.budget = "gsde-8", "Pendulum-v1", "0", 400
         args.eval_every, args.eval_episodes, args.jobs = 200, 1, 1
         args.param = [*args.param, "policy_kwargs=dict(net_arch=[64, 64])"]
         if args.out == RESULTS:
-            args.out = smoke_out("smoothness")
+            args.out = smoke.out("smoothness")
     try:
         strategies = parse_strategies(args.strategies)
     except StrategyError as error:
@@ -381,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
         print(table.read_text())
         print(f"wrote {args.out / 'runs.csv'}, {table}" + (f", {png}" if png else ""), flush=True)
     if args.smoke:
-        smoke_require(not failed and len(rows) == len(runs), f"{failed} of {len(runs)} runs failed")
-        smoke_require((args.out / "table.md").exists(), "no table.md written")
-        smoke_figures("smoothness", {f"{r['env']} {r['strategy']} s{r['seed']}": r for r in rows})
+        smoke.require(not failed and len(rows) == len(runs), f"{failed} of {len(runs)} runs failed")
+        smoke.require((args.out / "table.md").exists(), "no table.md written")
+        smoke.figures("smoothness", {f"{r['env']} {r['strategy']} s{r['seed']}": r for r in rows})
     return 1 if failed else 0

@@ -4,7 +4,7 @@ The benchmarks are found from the folder, so a new script without a smoke mode f
 non-underscore `bench/*.py` (except the helper modules named in HELPERS) and every package under
 bench/ with a `__main__.py` (run as `python -m bench.NAME`). A smoke run must exit 0, say first that it
 is a smoke run and print its figures as one `SMOKE FIGURES <name> {json}` line with at least one
-finite number (bench/_common.py: `smoke_banner`, `smoke_figures`). Its files go to a temporary folder
+finite number (bench/_smoke.py: `banner`, `figures`). Its files go to a temporary folder
 (TMPDIR is this test's tmp_path), not bench/results/.
 """
 
