@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 
 import pytest
-from steady_cli.spec import SpecError, build_spec, parse_assignment, parse_value
+from steady_cli.run_request import SpecError, build_spec, parse_assignment, parse_value
 
 NO_FLAGS: dict = {
     "scalars": {},

@@ -21,7 +21,7 @@ from steady_shared.params.run import add_run_arguments, options_for, run_values
 
 from steady_cli.client import DEFAULT_API_URL, ApiClient, ApiError, ApiUnreachable
 from steady_cli.download_bar import ProgressBar
-from steady_cli.spec import SpecError, build_spec
+from steady_cli.run_request import SpecError, build_spec
 from steady_cli.tables import Column, format_fields, format_table, show, show_bytes, show_time
 
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_UNREACHABLE = 0, 1, 2, 3
