@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from steady_shared.exploration.strategies import STRATEGIES
+from steady_shared.exploration.strategies import add_exploration_arguments
 from steady_shared.params.by_algorithm import params_class
 from steady_shared.params.run import Role, add_run_arguments, options_for, run_values
 from steady_shared.params.sac import HyperparamError, ZooParams
@@ -54,20 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--hyperparams-entry", default=None, help="Entry of that file to use (default: --env)."
     )
     parser.add_argument("-p", "--param", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument(
-        "--exploration",
-        choices=sorted(STRATEGIES),
-        default=None,
-        help="Exploration strategy (default: gsde).",
-    )
-    parser.add_argument(
-        "-e",
-        "--exploration-param",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="e.g. sample_freq=8",
-    )
+    add_exploration_arguments(parser)
     parser.add_argument(
         "--wrapper",
         action="append",

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from steady_shared.exploration.strategies import STRATEGIES
+from steady_shared.exploration.strategies import add_exploration_arguments
 from steady_shared.params.run import ALGORITHMS, ROLLOUT_TIMEOUT_S, TRAIN_MODES, add_run_arguments
 from steady_shared.zenoh.session import ZenohSettings, add_zenoh_arguments, zenoh_settings_from_args
 
@@ -217,20 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=10.0,
         help="After the budget, wait this long at most for actors to stop.",
     )
-    parser.add_argument(
-        "--exploration",
-        choices=sorted(STRATEGIES),
-        default=None,
-        help="Exploration strategy of the run (default: gsde, or gaussian when use_sde is false).",
-    )
-    parser.add_argument(
-        "-e",
-        "--exploration-param",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="One parameter of the strategy, e.g. sample_freq=8 (gsde) or sigma=0.2 (ou).",
-    )
+    add_exploration_arguments(parser)
     parser.add_argument("--final-eval-timeout-s", type=float, default=600.0)
     add_zenoh_arguments(parser)
     return parser

@@ -29,12 +29,13 @@ Parameters (all optional; unknown names are refused):
 
 from __future__ import annotations
 
+import argparse
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["STRATEGIES", "Exploration", "ExplorationError"]
+__all__ = ["STRATEGIES", "Exploration", "ExplorationError", "add_exploration_arguments"]
 
 ParamValue = str | int | float | bool
 
@@ -151,3 +152,23 @@ class Exploration:
             freq = self.sample_freq
             return f"{self.name}-{'episodic' if freq == -1 else freq}"
         return self.name
+
+
+def add_exploration_arguments(parser: argparse.ArgumentParser) -> None:
+    """The run's strategy flags of the processes that choose it (steady-learner, steady-local):
+    ``--exploration NAME`` (None when not given: gsde, or gaussian when use_sde is false) and
+    ``-e/--exploration-param KEY=VALUE``, repeatable, parsed by :meth:`Exploration.parse`."""
+    parser.add_argument(
+        "--exploration",
+        choices=sorted(STRATEGIES),
+        default=None,
+        help="Exploration strategy of the run (default: gsde, or gaussian when use_sde is false).",
+    )
+    parser.add_argument(
+        "-e",
+        "--exploration-param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="One parameter of the strategy, e.g. sample_freq=8 (gsde) or sigma=0.2 (ou).",
+    )
