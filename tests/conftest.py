@@ -19,13 +19,17 @@ into its own environment (`steady_actor.register.adopt_zenoh_password`)."""
 
 
 @pytest.fixture(autouse=True)
-def isolated_zenoh_credentials(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+def isolated_zenoh_credentials() -> Iterator[None]:
     """Each test starts without Zenoh credentials in this process's environment and leaves none
     behind: code under test that adopts a password must not hand it to the processes a later test
-    starts (a learner given another login is refused by a secured router)."""
-    for name in ZENOH_CREDENTIAL_ENV:
-        monkeypatch.delenv(name, raising=False)
+    (or a module fixture) starts, since a learner given another login is refused by a secured router.
+    (monkeypatch.delenv of an absent name records nothing, so a value set by the test itself would
+    outlive it; hence by hand: afterwards only what the shell gave comes back.)"""
+    given = {name: os.environ.pop(name) for name in ZENOH_CREDENTIAL_ENV if name in os.environ}
     yield
+    for name in ZENOH_CREDENTIAL_ENV:
+        os.environ.pop(name, None)
+    os.environ.update(given)
 
 
 # --- Test tiers -------------------------------------------------------------------------------------

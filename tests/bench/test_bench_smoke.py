@@ -88,7 +88,8 @@ class SmokeRun:
 
 def _run(argv: list[str], tmp_path: Path) -> SmokeRun:
     """Run python argv... --smoke; on timeout interrupt it (its cleanup stops its children), then kill."""
-    env = {**os.environ, "TMPDIR": str(tmp_path), "PYTHONUNBUFFERED": "1"}
+    env = {k: v for k, v in os.environ.items() if not k.startswith("STEADY_ZENOH_")}  # no login handed on
+    env.update(TMPDIR=str(tmp_path), PYTHONUNBUFFERED="1")
     log = tmp_path / "output.log"
     started = time.monotonic()
     with log.open("wb") as out:
