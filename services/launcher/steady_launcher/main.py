@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from steady_shared.exploration.strategies import add_exploration_arguments
-from steady_shared.params.by_algorithm import params_class
+from steady_shared.params.by_algorithm import from_zoo
 from steady_shared.params.run import Role, add_run_arguments, options_for, run_values
 from steady_shared.params.sac import HyperparamError, ZooParams
 from steady_shared.params.zoo_file import load_raw
@@ -90,7 +90,7 @@ def run_params(args: argparse.Namespace) -> ZooParams:
     budget), checked with `--algo`'s rules before anything starts; HyperparamError names a bad key."""
     overrides = [*args.param, *([f"n_timesteps={args.total_timesteps}"] if args.total_timesteps else [])]
     raw = load_raw(args.hyperparams, overrides, args.hyperparams_entry or args.env)
-    return params_class(args.algo).from_zoo(raw)
+    return from_zoo(args.algo, raw)
 
 
 def flags(**values: object) -> list[str]:

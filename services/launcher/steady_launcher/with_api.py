@@ -36,7 +36,7 @@ from typing import Any
 import httpx
 from steady_api.executor import LEARNER_MODULE, PID_FILE
 from steady_learner.settings import parse_key_values
-from steady_shared.params.by_algorithm import params_class, parse_for
+from steady_shared.params.by_algorithm import from_zoo, parse_for
 from steady_shared.params.run import options_for, run_values
 from steady_shared.params.sac import HyperparamError
 from steady_shared.params.zoo_file import load_raw
@@ -63,7 +63,7 @@ def run_spec(args: argparse.Namespace, run_id: str) -> dict[str, Any]:
     try:
         raw = load_raw(args.hyperparams, args.param, args.hyperparams_entry or args.env)
         hyperparams = parse_for(args.algo, raw)
-        params = params_class(args.algo).from_zoo(raw)
+        params = from_zoo(args.algo, raw)
     except HyperparamError as error:
         raise ApiError(f"hyperparameters: {error}") from None
     total = args.total_timesteps or params.n_timesteps

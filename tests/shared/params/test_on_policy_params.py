@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from steady_shared.params.by_algorithm import ALGORITHMS, params_class, parse_for
+from steady_shared.params.by_algorithm import ALGORITHMS, from_zoo, params_class, parse_for
 from steady_shared.params.normalize import NormalizeSpec, normalize
 from steady_shared.params.on_policy import (
     ON_POLICY_NOT_APPLICABLE,
@@ -373,6 +373,33 @@ def test_dispatch_by_algorithm() -> None:
         with pytest.raises(HyperparamError) as caught:
             params_class(bad)
         assert caught.value.key == "algorithm" and "sac, ppo, a2c" in str(caught.value)
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "a2c"])
+def test_an_entry_of_another_algorithm_is_named_as_such(algorithm: str) -> None:
+    """RL Zoo's own PPO / A2C entries read as SAC's fail naming the algorithm they are and how to
+    choose it."""
+    path = rl_zoo_yml(algorithm)
+    for entry in BOX_ENTRIES[algorithm]:
+        raw = load_raw(str(path), [], entry)
+        from_zoo(algorithm, raw)  # it is a good entry of its own algorithm
+        if set(raw) <= {"policy", "normalize", "n_timesteps"}:
+            continue  # A2C's HalfCheetah-v4: keys every algorithm has, so a good SAC entry too
+        for reading in (from_zoo, parse_for):
+            with pytest.raises(HyperparamError) as caught:
+                reading("sac", raw)
+            message = str(caught.value)
+            hint = message.split(" (these hyperparameters are ", 1)[1]
+            fits, chosen = hint.split(", not SAC's: choose the algorithm, ", 1)
+            assert f"{algorithm.upper()}'s" in fits, (entry, message)
+            assert algorithm in chosen.split(", with --algo for steady-local")[0], (entry, message)
+            assert message.startswith(f"{caught.value.key}: "), message  # still names the first bad key
+    with pytest.raises(HyperparamError) as caught:  # PPO's own keys are not A2C's
+        from_zoo("a2c", load_raw(str(rl_zoo_yml("ppo")), [], "Pendulum-v1"))
+    assert "are PPO's, not A2C's: choose the algorithm, ppo, with --algo" in str(caught.value)
+    with pytest.raises(HyperparamError) as caught:  # fits no algorithm: only the first bad key
+        from_zoo("sac", {"n_envs": 4, "bogus": 1})
+    assert "are " not in str(caught.value).split("(known")[0] and "--algo" not in str(caught.value)
 
 
 def test_every_key_is_described() -> None:

@@ -16,9 +16,9 @@ from typing import Any
 
 import torch.nn as nn
 from steady_shared.exploration.strategies import Exploration
-from steady_shared.params.by_algorithm import params_class
+from steady_shared.params.by_algorithm import from_zoo, parse_for
 from steady_shared.params.on_policy import A2CParams, OnPolicyParams, PPOParams
-from steady_shared.params.sac import HyperparamError, SACParams, parse_hyperparams
+from steady_shared.params.sac import HyperparamError, SACParams
 from steady_shared.params.zoo_file import load_raw
 
 __all__ = [
@@ -141,12 +141,12 @@ def load_params_for(
 ) -> SACParams | PPOParams | A2CParams:
     """`algorithm`'s params ("sac", "ppo" or "a2c") from a YAML file (a bare mapping or a Zoo file keyed
     by env id) with `key=value` overrides on top; HyperparamError naming the first bad key."""
-    return params_class(algorithm).from_zoo(load_raw(path, overrides, env_id))
+    return from_zoo(algorithm, load_raw(path, overrides, env_id))
 
 
 def load_given(path: str | None, overrides: list[str], env_id: str | None = None) -> dict[str, Any]:
     """The hyperparameters a YAML file entry and `key=value` overrides give, typed and checked."""
-    return parse_hyperparams(load_raw(path, overrides, env_id))
+    return parse_for("sac", load_raw(path, overrides, env_id))
 
 
 def load_params(path: str | None, overrides: list[str], env_id: str | None = None) -> SACParams:
