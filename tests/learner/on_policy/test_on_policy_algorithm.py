@@ -10,6 +10,8 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from stable_baselines3.common.vec_env import VecNormalize
+from steady_learner.common.running_normalization import SB3_FILE
 from steady_learner.on_policy.algorithm import OnPolicyAlgorithm
 from steady_learner.settings import LearnerSettings
 from steady_shared.exploration.strategies import Exploration
@@ -272,6 +274,11 @@ def test_checkpoint_resumes_model_normalization_and_episode_flags(tmp_path: Path
     arrays, config = publish(algorithm, 1)
     state = algorithm.save(tmp_path / "ckpt")
     assert state["episode_flags"] == {"w0": [1, 1], "w1": [1, 0]}
+    # SB3's own VecNormalize with the run's statistics, for RL Zoo's enjoy and VecNormalize.load
+    assert algorithm.model is not None and algorithm._normalization is not None
+    vec = VecNormalize.load(str(tmp_path / "ckpt" / SB3_FILE), algorithm.model.get_env())
+    np.testing.assert_array_equal(vec.obs_rms.mean, algorithm._normalization.obs_rms.mean)
+    np.testing.assert_array_equal(vec.ret_rms.var, algorithm._normalization.ret_rms.var)
 
     again, _ = make(tmp_path, normalize=True)
     assert again.saved_spaces(tmp_path / "ckpt") == (OBS, ACT)

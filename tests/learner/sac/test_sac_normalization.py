@@ -5,8 +5,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
-from steady_learner.common.running_normalization import FILE
+from stable_baselines3 import SAC
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+from steady_learner.common.running_normalization import FILE, SB3_FILE
 from steady_learner.sac.algorithm import SACAlgorithm
 from steady_learner.settings import LearnerSettings
 from steady_shared.exploration.strategies import Exploration
@@ -20,11 +25,13 @@ ACT = BoxSpace.of(np.full(1, -1.0, np.float32), np.full(1, 1.0, np.float32))
 ZOO = {"learning_starts": 0, "batch_size": 4, "train_freq": 1, "gradient_steps": 1, "buffer_size": 100}
 
 
-def _algorithm(tmp_path: Path, normalize: object) -> SACAlgorithm:
+def _algorithm(
+    tmp_path: Path, normalize: object, spaces: tuple[BoxSpace, BoxSpace] = (OBS, ACT)
+) -> SACAlgorithm:
     settings = LearnerSettings(run_id="r", run_dir=tmp_path, zenoh=ZenohSettings())
     params = SACParams.from_zoo({**ZOO, "normalize": normalize, "policy_kwargs": "dict(net_arch=[8])"})
     algorithm = SACAlgorithm(settings, params, Exploration.parse("gsde"))
-    algorithm.build(OBS, ACT)
+    algorithm.build(*spaces)
     return algorithm
 
 
@@ -92,3 +99,33 @@ def test_sac_checkpoint_keeps_the_stats_and_installs_them_again(tmp_path: Path) 
     later = _batch(rng, 1, incarnation=2)  # the actor restarted: its return starts again
     resumed.add(later, 1)
     assert again.incarnations == {"a0": 2}
+
+
+def test_a_normalize_checkpoint_runs_in_plain_sb3_with_its_vecnormalize_pkl(tmp_path: Path) -> None:
+    """The checkpoint's vecnormalize.pkl is SB3's own VecNormalize with the run's statistics: RL Zoo's
+    enjoy (VecNormalize.load, then the model.zip) evaluates the checkpoint with nothing of Steady."""
+    pendulum = gym.make("Pendulum-v1")
+    spaces = tuple(BoxSpace.of(s.low, s.high) for s in (pendulum.observation_space, pendulum.action_space))
+    algorithm = _algorithm(tmp_path / "a", {"norm_obs": True, "norm_reward": True, "clip_obs": 5.0}, spaces)
+    rng = np.random.default_rng(2)
+    for seq in range(3):
+        algorithm.add(_batch(rng, seq), seq)
+    assert algorithm.train(0.0)
+    algorithm.save(tmp_path / "ckpt")
+    norm = algorithm._normalization
+    assert norm is not None
+
+    venv = VecNormalize.load(
+        str(tmp_path / "ckpt" / SB3_FILE), DummyVecEnv([lambda: Monitor(gym.make("Pendulum-v1"))])
+    )
+    assert (venv.training, venv.norm_obs, venv.norm_reward, venv.clip_obs) == (False, True, True, 5.0)
+    assert (venv.gamma, venv.epsilon, venv.clip_reward) == (norm.gamma, norm.epsilon, norm.clip_reward)
+    for theirs, ours in ((venv.obs_rms, norm.obs_rms), (venv.ret_rms, norm.ret_rms)):
+        np.testing.assert_array_equal(theirs.mean, ours.mean)
+        np.testing.assert_array_equal(theirs.var, ours.var)
+        assert theirs.count == ours.count
+    raw = rng.normal(50.0, 10.0, (5, 3)).astype(np.float32)
+    np.testing.assert_array_equal(venv.normalize_obs(raw), norm.normalize_obs(raw))
+    model = SAC.load(tmp_path / "ckpt" / "model.zip", env=venv, device="cpu")
+    mean_return, _ = evaluate_policy(model, venv, n_eval_episodes=1)
+    assert np.isfinite(mean_return)

@@ -16,7 +16,10 @@ a discounted return per worker) and computes what it computes, on data the actor
 * ``freeze``: the observation statistics to ship with the next weights version (``frozen``); the
   actors apply them, and on-policy training normalizes a round's observations with the same ones.
 
-``save`` / ``load`` keep the state in :data:`FILE` (``normalization.json``) in the checkpoint folder.
+``save`` / ``load`` keep the state in :data:`FILE` (``normalization.json``) in the checkpoint folder;
+``save_vecnormalize`` also writes it as SB3's own ``VecNormalize`` in :data:`SB3_FILE`
+(``vecnormalize.pkl``), the file RL Zoo's ``enjoy`` and ``VecNormalize.load(path, venv)`` read, so a
+checkpoint runs in plain SB3 with the statistics it was trained with.
 How this differs from ``VecNormalize`` is described in ``docs/architecture.md`` ("Normalization").
 """
 
@@ -30,13 +33,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.running_mean_std import RunningMeanStd as SB3RunningMeanStd
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from steady_shared.params.normalize import NormalizeSpec
 from steady_shared.policies.obs_normalization import ObsNormalizer, RunningMeanStd, to_weights
 
-__all__ = ["FILE", "RunningNormalization", "from_spec"]
+__all__ = ["FILE", "SB3_FILE", "RunningNormalization", "from_spec"]
 
 FILE = "normalization.json"
 """The state file's name inside a checkpoint folder (next to ``model.zip``)."""
+
+SB3_FILE = "vecnormalize.pkl"
+"""SB3's pickled ``VecNormalize`` inside a checkpoint folder, as RL Zoo names it."""
 
 _FORMAT = 1
 
@@ -357,6 +365,32 @@ class RunningNormalization:
         tmp.write_text(json.dumps(self.state_dict(), indent=2, allow_nan=False), encoding="utf-8")
         os.replace(tmp, path)
         return path
+
+    def save_vecnormalize(self, directory: Path, venv: VecEnv) -> Path:
+        """Write :data:`SB3_FILE` in ``directory``: a ``VecNormalize`` with these settings and statistics
+        (``training`` off, as for evaluation) that ``VecNormalize.load(path, venv)`` restores around a
+        VecEnv of the run's spaces. Its per-env ``returns`` are not saved (SB3 does not pickle them)."""
+        vec = VecNormalize(
+            venv,
+            training=False,
+            norm_obs=self.norm_obs,
+            norm_reward=self.norm_reward,
+            clip_obs=self.clip_obs,
+            clip_reward=self.clip_reward,
+            gamma=self.gamma,
+            epsilon=self.epsilon,
+        )
+        for name, ours in (("obs_rms", self.obs_rms), ("ret_rms", self.ret_rms)):
+            theirs = SB3RunningMeanStd(shape=np.shape(ours.mean))
+            theirs.mean = np.array(ours.mean, dtype=np.float64)
+            theirs.var = np.array(ours.var, dtype=np.float64)
+            theirs.count = float(ours.count)
+            setattr(vec, name, theirs)
+        directory.mkdir(parents=True, exist_ok=True)
+        tmp = directory / f".tmp-{SB3_FILE}"
+        vec.save(str(tmp))
+        os.replace(tmp, directory / SB3_FILE)
+        return directory / SB3_FILE
 
     def load(self, directory: Path) -> None:
         """Restore from :data:`FILE` in ``directory``; ValueError naming the file when unreadable."""

@@ -224,6 +224,9 @@ class OnPolicyAlgorithm(Algorithm):
         checkpoint.save_model(directory, self._model)
         if self._normalization is not None:
             self._normalization.save(directory)
+            venv = self._model.get_env()
+            assert venv is not None  # built and loaded with the spaces-only env
+            self._normalization.save_vecnormalize(directory, venv)
         return {
             "episode_flags": self.collector.state(),
             "rounds": self._rounds,

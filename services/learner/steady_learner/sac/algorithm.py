@@ -136,6 +136,9 @@ class SACAlgorithm(Algorithm):
         checkpoint.save_replay_buffer(directory, self._model)
         if self._normalization is not None:
             self._normalization.save(directory)
+            venv = self._model.get_env()
+            assert venv is not None  # built and loaded with the spaces-only env
+            self._normalization.save_vecnormalize(directory, venv)
         return {"owed_updates": self.schedule.owed, "episode_steps": self._episode_steps.to_dict()}
 
     # -- data and training -----------------------------------------------------------------------
