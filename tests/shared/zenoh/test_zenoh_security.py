@@ -193,6 +193,8 @@ class Secured:
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.sessions: list[zenoh.Session] = []
         self.passwords = parse_user_lines(secrets / "router" / "users.txt")
+        self.refused_config = secrets.parent / "refused-client.json5"
+        self.refused_config.write_text("{ connect: { timeout_ms: 2000 } }")
         self.router = self._open(
             ZenohSettings(mode="router", listen=(self.endpoint,), security=str(secrets / "router"))
         )
@@ -202,7 +204,11 @@ class Secured:
         self.sessions.append(session)
         return session
 
-    def client(self, role: str, user: str | None = None, password: str | None = None) -> zenoh.Session:
+    def client(
+        self, role: str, user: str | None = None, password: str | None = None, *, refused: bool = False
+    ) -> zenoh.Session:
+        """A client session of `role`; `refused`: one the router is expected to refuse, which gives
+        up after one 2 s try instead of retrying for CLIENT_CONNECT_TIMEOUT_MS (15 s)."""
         if user is not None and password is None:
             password = self.passwords[user]
         return self._open(
@@ -212,6 +218,7 @@ class Secured:
                 security=str(self.secrets / role),
                 user=user,
                 password=password,
+                config_file=str(self.refused_config) if refused else None,
             )
         )
 
@@ -258,7 +265,7 @@ def test_a_session_without_credentials_cannot_inject_transitions_or_an_estop(
     with pytest.raises(zenoh.ZError):  # plain TCP to the TLS port
         zenoh.open(plain)
     with pytest.raises(zenoh.ZError):  # a robot user with a wrong password
-        secured.client("robot", user="worker-0", password="guessed")
+        secured.client("robot", user="worker-0", password="guessed", refused=True)
     other_ca = tmp_path / "other"
     generate(other_ca, robots=1, router_names=("127.0.0.1",))
     with pytest.raises(zenoh.ZError):  # right password, but the router's certificate is not this CA's
@@ -269,6 +276,7 @@ def test_a_session_without_credentials_cannot_inject_transitions_or_an_estop(
                 security=str(other_ca / "robot"),
                 user="worker-0",
                 password=secured.passwords["worker-0"],
+                config_file=str(secured.refused_config),
             )
         )
     # the learner's session is up and would have received them: the api's estop arrives
