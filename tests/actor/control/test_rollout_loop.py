@@ -340,6 +340,12 @@ def test_pause_mid_rollout_records_the_safe_step_as_the_episode_end(session: zen
     assert truncated[2] and np.array_equal(actions[2], [0.0])  # the safe step ends the paused episode
     reports = [r for r in rig.sent if isinstance(r, EpisodeReport)]
     assert [r.length for r in reports] == [3] and rig.loop.episodes == 1  # reported once
+    (report,) = reports
+    assert report.reward_primary == report.episode_return and report.reward_penalty == 0.0
+    # the safe step is in the continuity cost: 3 actions, the last the safe one, so 2 differences
+    steps = [a.tolist() for a in env.actions[:3]]
+    expected = float(np.mean(np.abs(np.diff(np.array(steps), axis=0))))
+    assert report.mean_abs_action_diff == pytest.approx(expected, rel=1e-6)
 
 
 def test_the_policy_sees_normalized_obs_and_the_transitions_carry_raw_ones(session: zenoh.Session) -> None:

@@ -249,10 +249,16 @@ class LoopBase:
         if not (np.isfinite(next_obs).all() and math.isfinite(reward)):
             self.safety.unsafe_input(f"step {index} returned a non-finite observation or reward")
             return None
-        self.meter.update(action)
-        self._primary += float(info.get("reward_primary", reward))
-        self._penalty += float(info.get("reward_penalty", 0.0))
+        self._account_step(action, reward, info)
         return next_obs, reward, bool(terminated), bool(truncated)
+
+    def _account_step(self, action: np.ndarray, reward: float, info: Any) -> None:
+        """A finite step the episode counts: the continuity meter takes the env action, and the
+        reward parts (a wrapper's ``reward_primary`` / ``reward_penalty``, else all primary)."""
+        parts = info if isinstance(info, dict) else {}
+        self.meter.update(action)
+        self._primary += float(parts.get("reward_primary", reward))
+        self._penalty += float(parts.get("reward_penalty", 0.0))
 
     def _count_episode_ticks(self) -> None:
         """Add the ended training episode's tick intervals to the whole-run achieved rate."""

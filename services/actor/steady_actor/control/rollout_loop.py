@@ -298,12 +298,15 @@ class RolloutLoop(LoopBase):
         return scaled.astype(np.float32)
 
     def _record_safe_step(self, policy: ActorCriticPolicy, version: int, result: Any) -> None:
-        """Record the pause's safe-action step as the (truncated) end of its episode."""
+        """Record the pause's safe-action step as the (truncated) end of its episode, counted in the
+        episode's return, reward parts and continuity cost like any step the robot made."""
         obs = self._obs
         assert obs is not None
         next_obs = np.asarray(result[0], dtype=np.float32)
         reward = float(result[1])
-        if not (np.isfinite(next_obs).all() and math.isfinite(reward)):
+        if np.isfinite(next_obs).all() and math.isfinite(reward):
+            self._account_step(self.safety.action, reward, result[4] if len(result) > 4 else {})
+        else:
             next_obs, reward = obs, 0.0
         action = self._policy_space(policy, self.safety.action)
         step = Transition(obs, action, reward, next_obs, bool(result[2]), True)
