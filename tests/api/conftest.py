@@ -21,7 +21,7 @@ from typing import Any
 import httpx
 import pytest
 from sqlalchemy import create_engine, text
-from steady_launcher.main import free_port
+from steady_shared.ports import free_port
 
 from .postgres import PostgresCluster, remove_cluster, start_cluster, unavailable_reason
 

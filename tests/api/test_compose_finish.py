@@ -13,7 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 from steady_actor.register import assignment_args
-from steady_launcher.main import free_port
+from steady_shared.ports import free_port
 
 from .conftest import ApiServer, start_api, wait_until
 

@@ -16,7 +16,7 @@ import httpx
 import pytest
 from pydantic import ValidationError
 from steady_api.settings import ApiSettings
-from steady_launcher.main import free_port
+from steady_shared.ports import free_port
 from steady_shared.zenoh.certs import generate
 from steady_shared.zenoh.security import parse_user_lines
 

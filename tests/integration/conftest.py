@@ -10,8 +10,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from steady_launcher.main import free_port
 from steady_launcher.processes import Child, start, stop_all, tail
+from steady_shared.ports import free_port
 
 TINY = [
     "-p",

@@ -18,7 +18,7 @@ from typing import Any
 
 import httpx
 import pytest
-from steady_launcher.main import free_port
+from steady_shared.ports import free_port
 
 from .test_local_launcher import _processes_mentioning
 

@@ -14,13 +14,13 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-from steady_launcher.main import free_port
 from steady_learner import checkpoint
 from steady_learner.sac.algorithm import SACAlgorithm
 from steady_learner.service import Learner, LearnerSummary
 from steady_learner.settings import LearnerSettings
 from steady_shared.exploration.strategies import Exploration
 from steady_shared.params.sac import SACParams
+from steady_shared.ports import free_port
 from steady_shared.protocol.messages import BoxSpace
 from steady_shared.zenoh.session import ZenohSettings
 

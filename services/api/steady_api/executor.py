@@ -16,13 +16,13 @@ import logging
 import math
 import os
 import signal
-import socket
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Protocol
 
 from steady_shared.params.run import ON_POLICY, options_for
+from steady_shared.ports import free_port
 
 from steady_api.settings import ApiSettings
 from steady_api.spec import ON_POLICY_STRATEGIES, RunSpec
@@ -71,12 +71,6 @@ class LearnerExecutor(Protocol):
     def actor_endpoints(self, learner_endpoint: str | None) -> list[str]:
         """The endpoints an actor of this run connects to."""
         ...
-
-
-def free_port(host: str) -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind((host, 0))
-        return int(sock.getsockname()[1])
 
 
 def yaml_value(value: Any) -> str:

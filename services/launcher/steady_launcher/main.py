@@ -11,7 +11,6 @@ import argparse
 import json
 import logging
 import signal
-import socket
 import sys
 import time
 from pathlib import Path
@@ -22,6 +21,7 @@ from steady_shared.params.by_algorithm import from_zoo
 from steady_shared.params.run import Role, add_run_arguments, options_for, run_values
 from steady_shared.params.sac import HyperparamError, ZooParams
 from steady_shared.params.zoo_file import load_raw
+from steady_shared.ports import free_port
 from steady_shared.signals import stop_event
 from steady_shared.zenoh.session import ZenohSettings, open_session
 
@@ -31,12 +31,6 @@ from steady_launcher.with_api import run_with_api
 from steady_launcher.workers import worker_count
 
 log = logging.getLogger("steady_launcher")
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def build_parser() -> argparse.ArgumentParser:

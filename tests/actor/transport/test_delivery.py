@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 import zenoh
 from steady_actor.transport.link import ActorLink
-from steady_launcher.main import free_port
 from steady_shared.policies.actor_critic import ActorCriticConfig, ActorCriticPolicy
 from steady_shared.policies.obs_normalization import ObsNormalizer, to_weights
 from steady_shared.policies.sac_actor import PolicyConfig
+from steady_shared.ports import free_port
 from steady_shared.protocol.codec import decode, encode
 from steady_shared.protocol.keys import Keys
 from steady_shared.protocol.messages import (

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from steady_launcher.main import free_port
+from steady_shared.ports import free_port
 from steady_shared.protocol.keys import Keys
 from steady_shared.zenoh.certs import generate, main
 from steady_shared.zenoh.security import SecurityError, load_folder, parse_user_lines
