@@ -13,6 +13,7 @@ declares its array names and its heads; everything else is here.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import fields
 from typing import Any, ClassVar, Generic, Protocol, Self, TypeVar
@@ -176,7 +177,7 @@ class _Config(Protocol):
 ConfigT = TypeVar("ConfigT", bound=_Config)
 
 
-class NumpyPolicy(Generic[ConfigT]):
+class NumpyPolicy(ABC, Generic[ConfigT]):
     """An SB3 policy network loaded from exported arrays and evaluated with numpy in float32.
 
     A subclass names its config type and arrays (:meth:`_expected_names`), checks its hidden nets
@@ -276,27 +277,27 @@ class NumpyPolicy(Generic[ConfigT]):
             frozen.flags.writeable = False
 
     # ------------------------------------------------------------------ what a subclass declares
+    @abstractmethod
     def _expected_names(self, config: ConfigT) -> list[str]:
         """Every array name the config calls for, in loading order."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _architecture(self, config: ConfigT) -> str:
         """The config's layer sizes, for the error on unexpected arrays ("net_arch [64, 64]")."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _check_nets(self, arrs: Mapping[str, np.ndarray], config: ConfigT, obs_dim: int) -> int:
         """Check the hidden nets' shapes; the size of the latent ``mu`` reads."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _check_heads(
         self, arrs: Mapping[str, np.ndarray], config: ConfigT, obs_dim: int, latent_dim: int, action_dim: int
     ) -> None:
         """Check the heads other than ``mu``; set ``_noise_dim`` (0 without gSDE) and ``_log_std``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _require_sde(self, what: str) -> None:
         """ValueError naming ``what`` when the policy has no gSDE exploration matrix."""
-        raise NotImplementedError
 
     @staticmethod
     def _check_net(arrs: Mapping[str, np.ndarray], prefix: str, sizes: Sequence[int], in_dim: int) -> int:
