@@ -12,8 +12,7 @@ NO_FLAGS: dict = {
     "env_kwargs": [],
     "exploration": None,
     "exploration_params": [],
-    "eval_every_steps": None,
-    "eval_episodes": None,
+    "nested": {},
 }
 
 
@@ -41,8 +40,7 @@ def test_yaml_file_merged_with_flags(tmp_path: Path) -> None:
         env_kwargs=["g=9.81"],
         exploration=None,
         exploration_params=["log_std_init=-2"],
-        eval_every_steps=1000,
-        eval_episodes=None,
+        nested={"eval.every_steps": 1000, "eval.episodes": None},
     )
     assert spec == {
         "name": "override",
@@ -58,7 +56,7 @@ def test_yaml_file_merged_with_flags(tmp_path: Path) -> None:
 def test_json_file_and_flags_only(tmp_path: Path) -> None:
     spec_file = tmp_path / "run.json"
     spec_file.write_text(json.dumps({"env": "Pendulum-v1", "eval": {"episodes": 3}}))
-    spec = build_spec(spec_file, **{**NO_FLAGS, "eval_every_steps": 500, "exploration": "gsde"})
+    spec = build_spec(spec_file, **{**NO_FLAGS, "nested": {"eval.every_steps": 500}, "exploration": "gsde"})
     assert spec == {
         "env": "Pendulum-v1",
         "eval": {"episodes": 3, "every_steps": 500},

@@ -16,8 +16,8 @@ import numpy as np
 from steady_shared.params.run import add_run_arguments
 from steady_shared.protocol.messages import (
     ON_POLICY_ALGORITHMS,
-    ON_POLICY_VERSION,
     ROLES,
+    SCHEMA_VERSION,
     ActorHello,
     BoxSpace,
 )
@@ -304,7 +304,7 @@ def run_actor(
         sde_sample_freq=args.sde_sample_freq if args.sde_sample_freq is not None else 0,
         seed=args.noise_seed if args.noise_seed is not None else args.seed,
         role=args.role,
-        protocol=ON_POLICY_VERSION,  # this actor runs PPO/A2C rollouts and applies obs normalization
+        protocol=SCHEMA_VERSION,  # PPO/A2C rollouts, obs normalization (4), training credit (5)
     )
     session = open_session(zenoh_settings)
     try:

@@ -235,10 +235,11 @@ def _run_field(name: str) -> Any:
 
 class EvalSpec(_Model):
     """Deterministic evaluation: `episodes` episodes each time the run passes a multiple of
-    `every_steps` steps (0: no evaluation)."""
+    `every_steps` steps (0: no evaluation), and `final_episodes` with the final weights."""
 
     every_steps: int = _run_field("eval_every_steps")
     episodes: int = _run_field("eval_episodes")
+    final_episodes: int = _run_field("final_eval_episodes")
 
 
 class RunSpec(_Model):
@@ -288,6 +289,7 @@ class RunSpec(_Model):
     control_hz: float = _run_field("control_hz")
     train_mode: TrainMode = _run_field("train_mode")
     sync_at_reset: bool = _run_field("sync_at_reset")
+    max_lead_steps: int = _run_field("max_lead_steps")
     eval: EvalSpec = Field(default_factory=EvalSpec)
     checkpoint_every_steps: int | None = _run_field("checkpoint_every_steps")
 

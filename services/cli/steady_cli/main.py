@@ -137,8 +137,7 @@ def create_spec(args: argparse.Namespace) -> dict[str, Any]:
         env_kwargs=args.env_kwarg,
         exploration=args.exploration,
         exploration_params=args.exploration_param,
-        eval_every_steps=values["eval_every_steps"],
-        eval_episodes=values["eval_episodes"],
+        nested={str(o.api): values[o.name] for o in options_for("cli") if "." in str(o.api)},
     )
 
 

@@ -72,10 +72,10 @@ def build_spec(
     env_kwargs: list[str],
     exploration: str | None,
     exploration_params: list[str],
-    eval_every_steps: int | None,
-    eval_episodes: int | None,
+    nested: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Merge the file (if any) with the flags; a flag left unset (None) keeps the file's value."""
+    """Merge the file (if any) with the flags; a flag left unset (None) keeps the file's value.
+    `nested` holds the values of fields inside a section, by dotted path (``eval.every_steps``)."""
     spec = load_spec_file(file) if file is not None else {}
     spec.update({key: value for key, value in scalars.items() if value is not None})
 
@@ -105,11 +105,12 @@ def build_spec(
         spec["exploration"] = {**current, "params": params}
         if exploration is not None:
             spec["exploration"]["name"] = exploration
-    if eval_every_steps is not None or eval_episodes is not None:
-        current = dict(spec.get("eval") or {})
-        if eval_every_steps is not None:
-            current["every_steps"] = eval_every_steps
-        if eval_episodes is not None:
-            current["episodes"] = eval_episodes
-        spec["eval"] = current
+    for path, value in (nested or {}).items():
+        if value is None:
+            continue
+        section, key = path.split(".")
+        current = spec.get(section) or {}
+        if not isinstance(current, dict):
+            raise SpecError(f"spec field {section!r} must be a mapping to combine with --{key}")
+        spec[section] = {**current, key: value}
     return spec

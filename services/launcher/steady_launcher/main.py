@@ -241,6 +241,24 @@ def print_summary(run_dir: Path, interrupted: bool) -> None:
                 f"continuity cost {means['continuity_cost']:.2f}, "
                 f"mean |delta a| {means['mean_abs_action_diff']:.3f}"
             )
+    bound = metrics.get("lead/max_lead_steps", 0)
+    lead = (
+        f"actors waited {metrics.get('lead/actor_wait_s', 0.0):.1f} s for training "
+        f"(lead at most {metrics.get('lead/max_steps', 0):.0f} of {bound:.0f} steps)"
+        if bound
+        else "actors never waited for training (max_lead_steps 0)"
+    )
+    if learner.get("algorithm", "sac") == "sac":
+        scheduled = metrics.get("train/scheduled_updates_per_step", 0.0)
+        print(
+            f"updates per env step {metrics.get('train/updates_per_step', 0.0):.3f} "
+            f"(the hyperparameters' schedule: {scheduled:.3f}); {lead}"
+        )
+    if metrics.get("rollout/cut_episodes"):
+        print(
+            f"{metrics['rollout/cut_episodes']:.0f} training episode(s) cut short by the stop, a pause or an "
+            "estop: kept out of the returns"
+        )
     for evaluation in learner.get("evaluations", [])[-3:]:
         print(
             f"evaluation at {evaluation['num_timesteps']} steps: return {evaluation['mean_return']:.1f} "
@@ -248,9 +266,19 @@ def print_summary(run_dir: Path, interrupted: bool) -> None:
         )
     if "rollout/ep_rew_last10" in metrics:
         print(
-            f"last 10 training episodes: return {metrics['rollout/ep_rew_last10']:.1f}, "
+            f"last 10 complete training episodes: return {metrics['rollout/ep_rew_last10']:.1f}, "
             f"continuity cost {metrics['rollout/continuity_cost_last10']:.2f}"
         )
+    final = learner.get("final_evaluation")
+    if final is not None and final.get("complete"):
+        print(
+            f"final evaluation (deterministic, weights v{final['weights_version']} at "
+            f"{final['num_timesteps']} steps): return {final['mean_return']:.1f} "
+            f"+/- {final['std_return']:.1f} over {final['episodes']} episodes, "
+            f"continuity cost {final['mean_continuity_cost']:.2f}"
+        )
+    elif final is not None:
+        print(f"final evaluation: not done ({final.get('why', '?')})")
     for actor_file in sorted([*run_dir.glob("actor-*.json"), *run_dir.glob("eval-*.json")]):
         actor = json.loads(actor_file.read_text())
         if actor.get("role") == "eval":

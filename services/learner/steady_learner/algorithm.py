@@ -31,6 +31,9 @@ class Algorithm(ABC):
 
     name: str
     """"sac", "ppo" or "a2c" (also `HelloReply.algorithm` and `state.json`'s `algorithm`)."""
+    grants_credit: bool = False
+    """True: the learner grants its actors training credit (`steady_learner.credit`) when
+    `caught_up`; False: the algorithm paces its actors itself (PPO/A2C's rounds)."""
     actions_in_space: bool = True
     """True: a batch's actions must lie in the action space (SAC stores squashed actions). False: they
     only need to be finite and within `max_abs_action` (PPO/A2C store the unclipped samples)."""
@@ -123,6 +126,11 @@ class Algorithm(ABC):
     def work_left(self) -> bool:
         """True while training is still owed for data already taken. After the budget (or a stop),
         the Learner publishes the final weights and exits only once this is False."""
+
+    def caught_up(self) -> bool:
+        """True when every gradient step owed for the data taken is done and published (the
+        training credit moves then). Default: no work left."""
+        return not self.work_left()
 
     @abstractmethod
     def publish_due(self, now: float) -> bool:

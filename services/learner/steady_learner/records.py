@@ -1,5 +1,7 @@
 """The run's episode records: every episode report to `episodes.csv`, evaluations grouped by the step
 they belong to in `evaluations.csv`, and the smoothness summary (training and evaluation kept apart).
+An episode cut short (`EpisodeReport.cut`) is written to `episodes.csv` only: the means and the
+evaluations are over complete episodes.
 
 An evaluation point is complete once `eval_episodes` deterministic episodes with the same
 `eval_at_step` have arrived (from one or several evaluation actors); it is written then, once.
@@ -32,6 +34,8 @@ EPISODE_COLUMNS = (
     "noise_resamples",
     "achieved_hz",
     "jitter_p99_ms",
+    "cut",
+    "lead_steps",
 )
 EVALUATION_COLUMNS = (
     "num_timesteps",
@@ -76,6 +80,8 @@ class EpisodeRecords:
         self._episodes_path = run_dir / "episodes.csv"
         self._evaluations_path = run_dir / "evaluations.csv"
         self._pending: dict[int, list[EpisodeReport]] = defaultdict(list)
+        self._expected: dict[int, int] = {}
+        """Episodes an evaluation point needs when not `eval_episodes` (the final evaluation's)."""
         self.completed: dict[int, dict[str, Any]] = {}
         self._train, self._eval = _Sums(), _Sums()
         self._per_actor: dict[tuple[str, bool], _Sums] = defaultdict(_Sums)
@@ -91,13 +97,15 @@ class EpisodeRecords:
         """Record one report; returns the evaluation it completed, if any."""
         with self._episodes_path.open("a", newline="") as handle:
             csv.writer(handle).writerow([_cell(getattr(report, c)) for c in EPISODE_COLUMNS])
+        if report.cut:  # in the file, kept out of the means and the evaluations
+            return None
         (self._eval if report.deterministic else self._train).add(report)
         self._per_actor[(report.actor_id, report.deterministic)].add(report)
         if not report.deterministic or report.eval_at_step <= 0 or report.eval_at_step in self.completed:
             return None
         group = self._pending[report.eval_at_step]
         group.append(report)
-        if len(group) < self.eval_episodes:
+        if len(group) < self._expected.get(report.eval_at_step, self.eval_episodes):
             return None
         returns = np.array([r.episode_return for r in group], dtype=np.float64)
         row = {
@@ -113,6 +121,10 @@ class EpisodeRecords:
         with self._evaluations_path.open("a", newline="") as handle:
             csv.writer(handle).writerow([_cell(row[c]) for c in EVALUATION_COLUMNS])
         return row
+
+    def expect(self, point: int, episodes: int) -> None:
+        """Evaluation point `point` is complete with `episodes` episodes (the final evaluation)."""
+        self._expected[point] = episodes
 
     def smoothness(self) -> dict[str, Any]:
         """Means of the smoothness metrics and reward terms: training, evaluation, and per actor."""

@@ -1,5 +1,6 @@
 """What the learner makes of episode reports: the records on disk, SB3's episode info, and the
-rollout/actor/eval metrics of status messages and the summary."""
+rollout/actor/eval/lead metrics of status messages and the summary. Training returns are over
+complete episodes only (those the env ended); a cut one is counted in `rollout/cut_episodes`."""
 
 from __future__ import annotations
 
@@ -25,6 +26,12 @@ class EpisodeStats:
         self.records = records
         self._recent: deque[EpisodeReport] = deque(maxlen=RECENT_REPORTS)
         self._last_eval: EpisodeReport | None = None
+        self.cut_episodes = 0
+        """Training episodes that a stop, pause, estop, step limit or non-finite input cut short:
+        recorded, but kept out of the returns."""
+        self._lead_wait_s: dict[str, float] = {}
+        """Per actor, the time it has waited for training credit (its latest report's)."""
+        self._lead_steps = 0
 
     def add(self, report: EpisodeReport, model: BaseAlgorithm) -> bool:
         """Record one report (logging a completed evaluation point, feeding SB3's logger and episode
@@ -44,6 +51,11 @@ class EpisodeStats:
             model.logger.record("eval/mean_reward", report.episode_return)
             model.logger.record("eval/continuity_cost", report.continuity_cost)
             return False
+        self._lead_wait_s[report.actor_id] = report.lead_wait_s
+        self._lead_steps = max(self._lead_steps, report.lead_steps)
+        if report.cut:
+            self.cut_episodes += 1
+            return True
         assert model.ep_info_buffer is not None
         model.ep_info_buffer.append({"r": report.episode_return, "l": report.length})
         self._recent.append(report)
@@ -51,7 +63,11 @@ class EpisodeStats:
 
     def metrics(self) -> dict[str, float]:
         reports = list(self._recent)
-        metrics: dict[str, float] = {}
+        metrics: dict[str, float] = {
+            "rollout/cut_episodes": float(self.cut_episodes),
+            "lead/actor_wait_s": float(sum(self._lead_wait_s.values())),
+            "lead/max_steps": float(self._lead_steps),
+        }
         if reports:
             metrics["rollout/ep_rew_mean"] = float(np.mean([r.episode_return for r in reports]))
             metrics["rollout/ep_rew_last10"] = float(np.mean([r.episode_return for r in reports[-10:]]))

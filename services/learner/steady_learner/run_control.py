@@ -39,6 +39,11 @@ class RunControl:
             self.paused = command.command == "pause"
             log.info("training %s", "paused" if self.paused else "resumed")
 
+    @property
+    def estopped(self) -> bool:
+        """An estop command finished the run (no final evaluation follows)."""
+        return self.stop_requested.startswith("estop")
+
     def done(self, budget_reached: bool, now: float) -> bool:
         """True once the budget is reached or a command asked to stop (remembering when)."""
         finished = budget_reached or bool(self.stop_requested)

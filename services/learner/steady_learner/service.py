@@ -30,11 +30,13 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from steady_shared.exploration.strategies import Exploration
 from steady_shared.protocol.codec import INT64_MAX, ProtocolError, decode, encode
 from steady_shared.protocol.keys import Keys
-from steady_shared.protocol.messages import Command, EpisodeReport, HelloReply, LearnerStatus
+from steady_shared.protocol.messages import CREDIT_VERSION, Command, EpisodeReport, HelloReply, LearnerStatus
 from steady_shared.zenoh.session import open_session
 
 from steady_learner import checkpoint
 from steady_learner.algorithm import Algorithm
+from steady_learner.credit import CreditGrants
+from steady_learner.final_eval import FinalEvaluation
 from steady_learner.intake.bounds import ValueBounds
 from steady_learner.intake.handover import Handover
 from steady_learner.intake.inbox import Inbox
@@ -90,6 +92,11 @@ class Learner:
             settings.run_id,
             eval_every_steps=settings.eval_every_steps,
             final_eval_timeout_s=settings.final_eval_timeout_s,
+        )
+        self.final_eval = (
+            FinalEvaluation(settings.run_id, settings.final_eval_episodes, settings.final_eval_timeout_s)
+            if settings.final_eval_episodes
+            else None
         )
         self.handover = Handover(self.ingest, settings.inbox_queue_batches)
         self._wal: WriteAheadLog | None = None
@@ -153,6 +160,11 @@ class Learner:
         transitions = session.declare_subscriber(keys.transitions_any(), zenoh.handlers.FifoChannel(capacity))
         reports = session.declare_subscriber(keys.episodes_any(), zenoh.handlers.FifoChannel(capacity))
         commands = session.declare_subscriber(keys.commands(), zenoh.handlers.FifoChannel(64))
+        self.credit = (
+            CreditGrants(keys, lambda key, payload: session.put(key, payload))
+            if self.algorithm.grants_credit
+            else None
+        )
         self.inbox = Inbox(
             ingest=self.ingest,
             wal=self._wal,
@@ -209,12 +221,17 @@ class Learner:
                     self._stop.wait(0.01)
                     continue
                 self._build()
+            marks = self.inbox.handed_marks() if self.credit is not None else {}  # before the drain
             ingested = self._drain(wait_s=0.005 if idle else 0.0)
             trained = not self.control.paused and algorithm.train(time.monotonic())
             self.state.num_timesteps = algorithm.num_timesteps
             idle = not ingested and not trained
             now = time.monotonic()
             self._maybe_publish(now)
+            if self.credit is not None:
+                if not self.handover.pending() and algorithm.caught_up():
+                    self.credit.grant(marks, now)
+                self.credit.repeat(self.presence.alive(), now)
             if self._checkpoint_due():
                 self._checkpoint()
             if now - last_status >= STATUS_EVERY_S:
@@ -289,6 +306,9 @@ class Learner:
             else [],
             failure=self._failure,
             algorithm=self.algorithm.name,
+            final_evaluation=self.final_eval.result(records.completed)
+            if self.final_eval is not None and records is not None
+            else None,
         )
         if self._failure:
             log.error("learner ended abnormally: %s", self._failure)
@@ -386,6 +406,9 @@ class Learner:
         if admission.reason:
             fields.pop("algorithm", None)
             fields.pop("rollout_steps", None)
+        elif hello is not None and hello.protocol >= CREDIT_VERSION and self.algorithm.grants_credit:
+            fields["grants_credit"] = True  # only to an actor that reads version 5
+            fields["max_lead_steps"] = self.settings.max_lead_steps
         return HelloReply(
             run_id=self.settings.run_id,
             actor_id=hello.actor_id if hello is not None else "unknown",
@@ -473,10 +496,26 @@ class Learner:
 
     # -- budget and commands ---------------------------------------------------------------------
     def _final_eval_pending(self, now: float) -> bool:
-        """While an evaluation actor is still scoring the final weights (bounded by a timeout)."""
+        """While the final evaluation runs (`final_eval`), or without one, while an evaluation
+        actor is still scoring the final weights at the last evaluation point (both bounded by a
+        timeout)."""
         if self.stats is None:
             return False
         alive = self.presence.alive()
+        final = self.final_eval
+        if final is not None:
+            if self.control.estopped:
+                return False
+            if not final.planned:
+                capable = [
+                    [a for a in self.ingest.actor_ids(role=role, protocol=CREDIT_VERSION) if a in alive]
+                    for role in ("eval", "train")
+                ]
+                final.plan(capable[0], capable[1], now)
+            if final.evaluators and final.point is None and self._final_published:
+                final.final_weights(self.state.weights_version, self.algorithm.num_timesteps)
+                self.stats.records.expect(self.algorithm.num_timesteps, final.episodes)
+            return final.pending(now, self.stats.records.completed, alive)
         evaluators = any(a in alive for a in self.ingest.actor_ids(role="eval"))
         completed = set(self.stats.records.completed)
         return self.control.final_eval_pending(now, self.state.num_timesteps, completed, evaluators)
@@ -484,7 +523,14 @@ class Learner:
     def _send_stops(self, now: float, evaluating: bool) -> None:
         """Stop every actor (repeated every second); while the final evaluation runs, only the
         training actors."""
-        train = self.ingest.actor_ids(role="train") if evaluating else []
+        final = self.final_eval
+        if final is not None and evaluating:  # every actor but the final evaluation's stops
+            everyone = self.ingest.actor_ids(role="train") + self.ingest.actor_ids(role="eval")
+            train = [a for a in everyone if a not in final.evaluators]
+            for command in final.commands(now):
+                self._commands.put(encode(command))
+        else:
+            train = self.ingest.actor_ids(role="train") if evaluating else []
         total = self.algorithm.total_timesteps
         for stop in self.control.stops(now, evaluating=evaluating, train_actors=train, total_timesteps=total):
             self._commands.put(encode(stop))
@@ -507,7 +553,8 @@ class Learner:
 
     def _metrics(self) -> dict[str, float]:
         stats = self.stats.metrics() if self.stats is not None else {}
-        return {**self.algorithm.metrics(), **stats}
+        lead = {"lead/max_lead_steps": float(self.settings.max_lead_steps)} if self.credit is not None else {}
+        return {**self.algorithm.metrics(), **stats, **lead}
 
     def _send_status(self) -> None:
         status = LearnerStatus(
@@ -534,11 +581,14 @@ class Learner:
         for name, value in {**counters, **self._metrics()}.items():
             model.logger.record(name, value)
         model.dump_logs()
+        metrics = self._metrics()
+        owed = metrics.get("learner/owed_updates", 0.0)
         log.info(
-            "steps %d/%d, gradient steps %d, weights v%d, episodes %d, lost %d, rejected %d",
+            "steps %d/%d, gradient steps %d%s, weights v%d, episodes %d, lost %d, rejected %d",
             self.state.num_timesteps,
             self.algorithm.total_timesteps,
             self._n_updates(),
+            f" ({owed:.0f} owed)" if owed >= 1 else "",
             self.state.weights_version,
             self.state.episodes,
             counters.get("transport/lost", 0),

@@ -13,7 +13,14 @@ from pathlib import Path
 from typing import Any
 
 from steady_shared.exploration.strategies import add_exploration_arguments
-from steady_shared.params.run import ALGORITHMS, ROLLOUT_TIMEOUT_S, TRAIN_MODES, add_run_arguments
+from steady_shared.params.run import (
+    ALGORITHMS,
+    FINAL_EVAL_EPISODES,
+    MAX_LEAD_STEPS,
+    ROLLOUT_TIMEOUT_S,
+    TRAIN_MODES,
+    add_run_arguments,
+)
 from steady_shared.zenoh.session import ZenohSettings, add_zenoh_arguments, zenoh_settings_from_args
 
 DEFAULT_MAX_MESSAGE_BYTES = 1024 * 1024
@@ -51,6 +58,8 @@ class LearnerSettings:
     """...or after this many seconds with at least one new gradient step."""
     train_chunk: int = 16
     """Gradient steps per `train()` call, so ingest and publishing interleave with training."""
+    max_lead_steps: int = MAX_LEAD_STEPS
+    """SAC: each actor's own env steps beyond those trained on and published (`Credit`); 0: no limit."""
     checkpoint_every_steps: int = 10_000
     """Checkpoint model + replay buffer every this many accepted env steps (and at the end)."""
     log_every_s: float = 5.0
@@ -97,6 +106,8 @@ class LearnerSettings:
     eval_every_steps: int = 0
     """Deterministic evaluation every this many run steps (0: none), told to actors at hello."""
     eval_episodes: int = 5
+    final_eval_episodes: int = FINAL_EVAL_EPISODES
+    """Deterministic episodes of the final evaluation, run by the actors with the final weights (0: none)."""
     final_eval_timeout_s: float = 600.0
     """After the budget, wait this long at most for evaluation actors to evaluate the final weights."""
 
@@ -125,6 +136,10 @@ class LearnerSettings:
         ):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.final_eval_episodes < 0:
+            raise ValueError(f"final_eval_episodes must be >= 0 (0: none), got {self.final_eval_episodes}")
+        if self.max_lead_steps < 0:
+            raise ValueError(f"max_lead_steps must be >= 0 (0: no limit), got {self.max_lead_steps}")
         if self.max_spilled_batches < 0:
             raise ValueError(f"max_spilled_batches must be >= 0, got {self.max_spilled_batches}")
         if self.eval_every_steps < 0 or self.eval_episodes < 1:
@@ -252,6 +267,7 @@ def settings_from_args(args: argparse.Namespace) -> LearnerSettings:
         publish_every_updates=args.publish_every_updates,
         publish_every_s=args.publish_every_s,
         train_chunk=args.train_chunk,
+        max_lead_steps=args.max_lead_steps,
         checkpoint_every_steps=args.checkpoint_every_steps,
         log_every_s=args.log_every_s,
         seed=args.seed,
@@ -274,5 +290,6 @@ def settings_from_args(args: argparse.Namespace) -> LearnerSettings:
         exploration_params=parse_key_values(args.exploration_param, "exploration parameter"),
         eval_every_steps=args.eval_every_steps,
         eval_episodes=args.eval_episodes,
+        final_eval_episodes=args.final_eval_episodes,
         final_eval_timeout_s=args.final_eval_timeout_s,
     )

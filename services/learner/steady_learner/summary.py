@@ -29,6 +29,9 @@ class LearnerSummary:
     """Why the learner ended abnormally (the main loop raised, or a step on the way out failed); "" if
     it did not. `steady-learner` exits 1 when it is set."""
     algorithm: str = "sac"
+    final_evaluation: dict[str, Any] | None = None
+    """The final evaluation's result (`final_eval.FinalEvaluation.result`); None when the run asks
+    for none (final_eval_episodes 0)."""
 
     def write(self, run_dir: Path) -> None:
         """Write run_dir/summary.json."""

@@ -29,7 +29,9 @@ from typing import Any, Literal, get_args
 __all__ = [
     "ALGORITHMS",
     "BARRIERS",
+    "FINAL_EVAL_EPISODES",
     "LOCAL_WORKERS",
+    "MAX_LEAD_STEPS",
     "ON_POLICY",
     "ROLES",
     "ROLLOUT_TIMEOUT_S",
@@ -65,6 +67,11 @@ WORKERS_MAX = 256
 """Most worker slots a run has."""
 LOCAL_WORKERS = 2
 """steady-local's workers (actor processes) of a SAC run without --actors."""
+FINAL_EVAL_EPISODES = 10
+"""Episodes of a run's final deterministic evaluation by default."""
+MAX_LEAD_STEPS = 128
+"""SAC: the default lead bound (two actor batches of 64: the actor fills one while the learner trains
+on the other)."""
 
 Role = Literal["learner", "actor", "launcher", "api", "cli"]
 ROLES: tuple[Role, ...] = ("learner", "actor", "launcher", "api", "cli")
@@ -247,9 +254,24 @@ RUN_OPTIONS: tuple[RunOption, ...] = (
         "sync_at_reset",
         bool,
         False,
-        "SAC: at each episode end, actors wait for weights trained on their own steps.",
+        "SAC: at each episode end, actors wait until the learner has trained on all their steps and "
+        "published those weights (the paper's episodic protocol).",
         api="sync_at_reset",
         flags={"actor": Flag(), "launcher": Flag()},
+    ),
+    RunOption(
+        "max_lead_steps",
+        int,
+        MAX_LEAD_STEPS,
+        "SAC: how many of its own env steps an actor may take beyond those the learner has trained on "
+        "and published weights for. A free-running actor (control_hz 0) waits there, so the run keeps "
+        "the hyperparameters' update-to-data ratio whatever the number of actors; a real-time actor "
+        "never waits mid-episode: it reports its lead (with sync_at_reset it waits at the next reset "
+        "until the learner has trained on all its steps). 0: no limit.",
+        low=0,
+        high=10**9,
+        api="max_lead_steps",
+        flags={"learner": Flag(), "launcher": Flag()},
     ),
     RunOption(
         "sync_timeout_s",
@@ -324,6 +346,18 @@ RUN_OPTIONS: tuple[RunOption, ...] = (
         low=1,
         high=1000,
         api="eval.episodes",
+        flags={"learner": Flag(), "launcher": Flag()},
+    ),
+    RunOption(
+        "final_eval_episodes",
+        int,
+        FINAL_EVAL_EPISODES,
+        "Deterministic episodes of the final evaluation: once the budget is trained on, the actors "
+        "(the evaluation actors if any) run this many episodes with the final weights; the result "
+        "goes to the summary, summary.json and evaluations.csv (0: none).",
+        low=0,
+        high=1000,
+        api="eval.final_episodes",
         flags={"learner": Flag(), "launcher": Flag()},
     ),
     RunOption(

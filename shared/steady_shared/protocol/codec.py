@@ -37,6 +37,7 @@ from steady_shared.protocol.messages import (
     BatchAck,
     BoxSpace,
     Command,
+    Credit,
     EpisodeReport,
     HelloReply,
     LearnerStatus,
@@ -620,6 +621,12 @@ def _check_reply(values: dict[str, Any], name: str) -> None:
 def _check_command(values: dict[str, Any], name: str) -> None:
     if (values["command"] == "reseed") != (values["seed"] >= 0):
         raise ProtocolError("field", f"{name}.seed: a reseed command needs a seed >= 0, every other one -1")
+    if (values["command"] == "evaluate") != (values["episodes"] >= 1):
+        raise ProtocolError(
+            "field", f"{name}.episodes: an evaluate command needs episodes >= 1, every other one 0"
+        )
+    if values["command"] != "evaluate" and values["weights_version"] != -1:
+        raise ProtocolError("field", f"{name}.weights_version: only an evaluate command names weights")
 
 
 def _check_batch(values: dict[str, Any], name: str) -> None:
@@ -723,6 +730,7 @@ M = TypeVar(
     Command,
     LearnerStatus,
     BatchAck,
+    Credit,
 )
 
 

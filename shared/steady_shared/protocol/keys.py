@@ -69,6 +69,10 @@ class Keys:
         """``steady/{run}/actor/{actor}/ack``: the learner puts BatchAck messages here for that actor."""
         return f"{self.prefix}/actor/{_check_id(actor_id, 'actor id')}/ack"
 
+    def credit(self, actor_id: str) -> str:
+        """``steady/{run}/actor/{actor}/credit``: the learner puts Credit messages here for that actor."""
+        return f"{self.prefix}/actor/{_check_id(actor_id, 'actor id')}/credit"
+
     def weights(self) -> str:
         """``steady/{run}/weights``: the learner publishes PolicyWeights; actors subscribe."""
         return f"{self.prefix}/weights"

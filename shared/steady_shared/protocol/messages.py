@@ -1,4 +1,4 @@
-"""Typed messages of Steady's wire protocol (schema version 4, which also reads versions 2 and 3).
+"""Typed messages of Steady's wire protocol (schema version 5, which also reads versions 2 to 4).
 
 Every message is a frozen dataclass, and this is the only place its fields are declared: each field
 carries its wire rule (range, dtype, shape, finiteness, id syntax; see
@@ -37,7 +37,7 @@ from steady_shared.protocol.schema import (
     constraints,
 )
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 """Newest version of the wire schema this package speaks; every encoded message carries one as ``"v"``."""
 
 OLDEST_SCHEMA_VERSION = 2
@@ -51,6 +51,11 @@ ON_POLICY_VERSION = 4
 """First schema version with on-policy (PPO / A2C) workers: ``HelloReply.algorithm`` and
 ``rollout_steps``, ``ActorHello.protocol``."""
 
+CREDIT_VERSION = 5
+"""First schema version with the learner's training credit: :class:`Credit`, ``HelloReply.grants_credit``
+and ``max_lead_steps``, ``EpisodeReport.lead_wait_s``, ``lead_steps`` and ``cut``, the ``evaluate``
+command with ``Command.episodes`` and ``weights_version``."""
+
 INCARNATION_MAX = 2**63 - 1
 """Largest ``incarnation`` (an actor draws one in ``[1, INCARNATION_MAX]``; 0 means "none", version 2)."""
 
@@ -60,10 +65,15 @@ digits, ``_``, ``.`` and ``-``, not only dots (ids name folders, and ``.`` or ``
 
 _ID_RE = re.compile(r"(?!\.+$)[A-Za-z0-9_.-]{1,64}")
 
-COMMANDS: frozenset[str] = frozenset({"stop", "pause", "resume", "estop", "reseed"})
+COMMANDS: frozenset[str] = frozenset({"stop", "pause", "resume", "estop", "reseed", "evaluate"})
 """Values allowed in ``Command.command``: ``stop`` (finish: actors stop stepping and leave), ``pause`` /
 ``resume`` (actors hold a safe action and wait / go on), ``estop`` (emergency stop: hold the safe
-action now and stop stepping for good), ``reseed`` (restart the noise stream from ``Command.seed``)."""
+action now and stop stepping for good), ``reseed`` (restart the noise stream from ``Command.seed``),
+``evaluate`` (version 5, from the learner to one actor: the run's final evaluation, see
+:class:`Command`)."""
+
+FINAL_EVAL_EPISODES_MAX = 10_000
+"""Most episodes one ``evaluate`` command asks for."""
 
 ROLES: frozenset[str] = frozenset({"train", "eval"})
 """Values allowed in ``ActorHello.role``: a training actor sends transitions; an evaluation actor only
@@ -96,6 +106,7 @@ _Column = Annotated[np.ndarray, Array("float32", ndim=1)]  # [n]
 _Flags = Annotated[np.ndarray, Array("bool", ndim=1)]  # [n]
 _IncarnationV3 = Annotated[int, Int(0, INCARNATION_MAX), Since(3)]
 _AtLeastV4 = Since(ON_POLICY_VERSION)
+_AtLeastV5 = Since(CREDIT_VERSION)
 
 
 def is_valid_id(value: object) -> bool:
@@ -242,6 +253,12 @@ class HelloReply:
     ``rollout_steps`` is 0 for ``"sac"`` and >= 1 in an accepted ``"ppo"`` / ``"a2c"`` reply. A SAC
     reply keeps the defaults and so is written as version 2 or 3, as before; a refusal should keep
     them too, so that an actor of any version can read it.
+
+    Version 5 (training credit): ``grants_credit`` is True when the learner sends this actor
+    :class:`Credit` messages, and ``max_lead_steps`` (>= 0, 0: no limit) is how many of its own env
+    steps the actor may take beyond those the learner has trained on and published weights for (see
+    :class:`Credit`). A learner sets them only in a reply to an actor that said ``protocol`` >= 5, so
+    an older actor keeps reading the reply.
     """
 
     run_id: _Id
@@ -260,6 +277,8 @@ class HelloReply:
     acked_seq: Annotated[int, Int(0), Since(3)] = 0
     algorithm: Annotated[str, OneOf(ALGORITHMS, "algorithm"), _AtLeastV4] = "sac"
     rollout_steps: Annotated[int, Int(0), _AtLeastV4] = 0
+    grants_credit: Annotated[bool, Flag(), _AtLeastV5] = False
+    max_lead_steps: Annotated[int, Int(0), _AtLeastV5] = 0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -339,6 +358,12 @@ class EpisodeReport:
     has made since that seed. ``weights_timesteps`` is the learner step count of the weights that
     acted (0 during warm-up) and ``eval_at_step`` the evaluation point (a multiple of the run's
     ``eval_every_steps``) a deterministic episode belongs to, 0 when it belongs to none.
+
+    Version 5: ``lead_wait_s`` (>= 0) is the total time this actor process has waited for training
+    credit so far, and ``lead_steps`` (>= 0) the largest lead it had during the episode: its own steps
+    not yet trained on by the learner when it took them (see :class:`Credit`). ``cut`` is True when
+    the episode did not end by the env's own termination or truncation (a stop, pause, estop, step
+    limit or non-finite input ended it): training returns count complete episodes only.
     """
 
     run_id: _Id
@@ -361,6 +386,9 @@ class EpisodeReport:
     noise_resamples: _Count = 0
     weights_timesteps: _Count = 0
     eval_at_step: _Count = 0
+    lead_wait_s: Annotated[float, Float(0.0), _AtLeastV5] = 0.0
+    lead_steps: Annotated[int, Int(0), _AtLeastV5] = 0
+    cut: Annotated[bool, Flag(), _AtLeastV5] = False
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -369,6 +397,13 @@ class Command:
 
     ``actor_id`` is ``""`` for every actor of the run (and the learner), or one actor's id. ``seed``
     is the new noise seed of a ``reseed`` command (0 <= seed < 2**32) and -1 for every other command.
+
+    Version 5: ``evaluate`` is the learner's request for the run's final evaluation, sent to one
+    actor once the budget is reached (repeated every second until the evaluation is complete). The
+    actor stops training at once; ``weights_version`` is -1 while the learner still pays the
+    gradient steps it owes, then the version of the final weights: the actor installs them and
+    runs ``episodes`` (>= 1 in an ``evaluate``, 0 in every other command) deterministic episodes,
+    reported with ``eval_at_step`` = those weights' ``num_timesteps``, and leaves as for ``stop``.
     """
 
     run_id: _Id
@@ -376,6 +411,8 @@ class Command:
     reason: _Text
     actor_id: Annotated[str, Id(empty_ok=True)] = ""
     seed: Annotated[int, Int(-1, UINT32_MAX)] = -1
+    episodes: Annotated[int, Int(0, FINAL_EVAL_EPISODES_MAX), _AtLeastV5] = 0
+    weights_version: Annotated[int, Int(-1), _AtLeastV5] = -1
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -418,6 +455,25 @@ class BatchAck:
     gap: _Flag = False
 
 
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Credit:
+    """The learner's training credit for one actor (version 5; on ``Keys.credit(actor_id)``).
+
+    Every batch of ``actor_id``'s ``incarnation`` with ``seq < trained_seq`` has been given to the
+    algorithm, every gradient step it owes has been done, and weights with those steps are published
+    (a batch refused for its content or counted lost also lies below). The actor's lead is its own
+    steps in batches from ``trained_seq`` on, plus those not yet in a batch: a free-running actor
+    waits while that lead exceeds ``HelloReply.max_lead_steps``, which holds the run's update-to-data
+    ratio whatever the number of actors. ``trained_seq`` only grows within an incarnation: an actor
+    keeps the largest it has received. The learner repeats the latest credit about twice a second.
+    """
+
+    run_id: _Id
+    actor_id: _Id
+    incarnation: Annotated[int, Int(0, INCARNATION_MAX)]
+    trained_seq: _Count
+
+
 Message: TypeAlias = (
     ActorHello
     | HelloReply
@@ -427,6 +483,7 @@ Message: TypeAlias = (
     | Command
     | LearnerStatus
     | BatchAck
+    | Credit
 )
 """Any message of the protocol."""
 
@@ -439,13 +496,14 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
     "command": Command,
     "learner_status": LearnerStatus,
     "batch_ack": BatchAck,
+    "credit": Credit,
 }
 """Wire ``"type"`` name of every message class."""
 
 TYPE_NAMES: dict[type[Message], str] = {cls: name for name, cls in MESSAGE_TYPES.items()}
 """Inverse of :data:`MESSAGE_TYPES`."""
 
-TYPE_SINCE: dict[str, int] = {"batch_ack": 3}
+TYPE_SINCE: dict[str, int] = {"batch_ack": 3, "credit": CREDIT_VERSION}
 """Message types a later schema version added, with that version (every other type exists in every
 version read, from :data:`OLDEST_SCHEMA_VERSION` on)."""
 

@@ -175,7 +175,7 @@ def _rule(rule_id: str, flows: list[str], messages: list[str], key_exprs: list[s
 def robot_rules(actor_id: str) -> list[dict[str, Any]]:
     """What robot `actor_id` may do through the router, in any run: put its own transitions and
     episodes, hold its own liveliness token, ask the learner's hello and latest weights, and receive
-    weights, commands, its own acks and the learner's liveliness."""
+    weights, commands, its own acks and training credit, and the learner's liveliness."""
     own = f"steady/*/actor/{actor_id}"
     name = f"robot {actor_id}"
     return [
@@ -186,7 +186,7 @@ def robot_rules(actor_id: str) -> list[dict[str, Any]]:
             f"{name} subscribes",
             ["ingress"],
             ["declare_subscriber"],
-            ["steady/*/weights", "steady/*/command", f"{own}/ack"],
+            ["steady/*/weights", "steady/*/command", f"{own}/ack", f"{own}/credit"],
         ),
         _rule(
             f"{name} watches the learner",
@@ -198,7 +198,7 @@ def robot_rules(actor_id: str) -> list[dict[str, Any]]:
             f"{name} receives",
             ["egress"],
             ["put"],
-            ["steady/*/weights", "steady/*/command", f"{own}/ack"],
+            ["steady/*/weights", "steady/*/command", f"{own}/ack", f"{own}/credit"],
         ),
         _rule(
             f"{name} gets answers",

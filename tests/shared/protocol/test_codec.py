@@ -480,8 +480,8 @@ def test_overlong_string_is_malformed() -> None:
 @pytest.mark.parametrize(
     "version, needle",
     [
-        (7, "unknown schema version 7 (this peer speaks 2 to 4)"),
-        (5, "unknown schema version 5 (this peer speaks 2 to 4)"),
+        (7, "unknown schema version 7 (this peer speaks 2 to 5)"),
+        (6, "unknown schema version 6 (this peer speaks 2 to 5)"),
         (1, "unknown schema version 1"),
         (0, "unknown schema version 0"),
         (-1, "unknown schema version -1"),

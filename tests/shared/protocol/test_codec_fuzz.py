@@ -21,6 +21,7 @@ from steady_shared.protocol.messages import MESSAGE_TYPES, BatchAck, LearnerStat
 
 from .test_codec import FACTORIES
 from .test_codec_v4 import V4_SAMPLES
+from .test_codec_v5 import V5_SAMPLES
 from .test_codec_versions import V3_SAMPLES
 
 SAMPLES: dict[str, Any] = {
@@ -30,6 +31,7 @@ SAMPLES: dict[str, Any] = {
     ),
     **{f"{name} v3": make for name, make in V3_SAMPLES.items()},
     **{f"{name} v4": make for name, make in V4_SAMPLES.items()},
+    **{f"{name} v5": make for name, make in V5_SAMPLES.items()},
 }
 assert {name.split()[0] for name in SAMPLES} == set(MESSAGE_TYPES)
 

@@ -25,6 +25,7 @@ from steady_shared.protocol.messages import (
 
 from .test_codec import FACTORIES, make_batch, make_status, make_weights
 from .test_codec_v4 import V4_SAMPLES
+from .test_codec_v5 import V5_SAMPLES
 from .test_codec_versions import V3_SAMPLES
 
 SAMPLES = {**FACTORIES, "batch_ack": lambda: BatchAck(run_id="r", actor_id="a", incarnation=3, next_seq=9)}
@@ -66,16 +67,21 @@ def test_version_3_fields_come_from_their_since_declarations() -> None:
 
 
 def sample(name: str) -> Any:
-    """The sample message called ``name``: ``"v3:<type>"``, ``"v4:<type>"`` or a version-2 ``<type>``."""
-    if name.startswith("v3:"):
-        return V3_SAMPLES[name[3:]]()
-    if name.startswith("v4:"):
-        return V4_SAMPLES[name[3:]]()
+    """The sample message called ``name``: ``"v3:<type>"`` to ``"v5:<type>"`` or a version-2 ``<type>``."""
+    for prefix, samples in (("v3:", V3_SAMPLES), ("v4:", V4_SAMPLES), ("v5:", V5_SAMPLES)):
+        if name.startswith(prefix):
+            return samples[name[3:]]()
     return SAMPLES[name]()
 
 
 @pytest.mark.parametrize(
-    "name", [*SAMPLES, *(f"v3:{n}" for n in V3_SAMPLES), *(f"v4:{n}" for n in V4_SAMPLES)]
+    "name",
+    [
+        *SAMPLES,
+        *(f"v3:{n}" for n in V3_SAMPLES),
+        *(f"v4:{n}" for n in V4_SAMPLES),
+        *(f"v5:{n}" for n in V5_SAMPLES),
+    ],
 )
 def test_encode_checks_the_message_without_decoding_it_again(name: str, monkeypatch: Any) -> None:
     msg = sample(name)

@@ -46,7 +46,7 @@ def rejected(data: bytes, kind: str, needle: str) -> None:
 
 
 def test_version_4_fields_come_from_their_since_declarations() -> None:
-    assert SCHEMA_VERSION == ON_POLICY_VERSION == 4
+    assert ON_POLICY_VERSION == 4 <= SCHEMA_VERSION
     assert {name: set(added) for name, added in ADDED_IN[4].items()} == V4_FIELDS
     for name, added in V4_FIELDS.items():
         assert {f for f, v in codec._SCHEMAS[name].added.items() if v == 4} == added
@@ -61,7 +61,7 @@ def test_a_message_using_version_4_fields_goes_out_as_version_4_with_every_field
     data = encode(msg)
     on_wire = wire(data)
     assert on_wire["v"] == 4
-    assert set(on_wire) == {"v", "type"} | {f.name for f in dataclasses.fields(type(msg))}
+    assert set(on_wire) == {"v", "type"} | fields_at(name, 4)
     assert decode(data) == msg
 
 
@@ -311,5 +311,5 @@ class Ancient:
 def test_a_since_outside_the_versions_read_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
     for cls in (Future, Ancient):
         monkeypatch.setattr(messages, "MESSAGE_TYPES", {"x": cls})
-        with pytest.raises(TypeError, match=r"Since\(\d\) must lie in 3 \.\. 4"):
+        with pytest.raises(TypeError, match=rf"Since\(\d\) must lie in 3 \.\. {SCHEMA_VERSION}"):
             messages._check_since_declarations()

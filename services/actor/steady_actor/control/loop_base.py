@@ -176,8 +176,46 @@ class LoopBase:
         """One deterministic episode with the installed weights, reported for evaluation `point`."""
         raise NotImplementedError
 
-    def _stopping(self) -> bool:
+    def _halted(self) -> bool:
+        """A stop or an estop (command or signal): nothing more runs."""
         return self.stop.is_set() or self.link.stop_requested.is_set()
+
+    def _stopping(self) -> bool:
+        """Training ends: halted, or the learner asked for the run's final evaluation."""
+        return self._halted() or self.link.final_eval_requested.is_set()
+
+    def _final_evaluation(self) -> None:
+        """The learner's `evaluate` command: wait for the final weights it names (it sends their
+        version once it has paid every gradient step owed), then run its episodes with them,
+        reported for the step count those weights were trained on. A stop or estop ends it."""
+        link = self.link
+        if not link.final_eval_requested.is_set() or link.estop.is_set():
+            return
+        log.info("final evaluation requested: waiting for the final weights")
+        while not self._halted():
+            command = link.final_eval
+            assert command is not None
+            if command.weights_version >= 0:
+                self._install()
+                if self.weights is not None and self.weights.version >= command.weights_version:
+                    break
+            time.sleep(0.01)
+        else:
+            return
+        command = link.final_eval
+        assert command is not None and self.weights is not None
+        point = self.weights.num_timesteps
+        log.info(
+            "final evaluation of weights v%d (%d steps): %d episodes",
+            self.weights.version,
+            point,
+            command.episodes,
+        )
+        for _ in range(command.episodes):
+            if self._halted() or not self._can_evaluate():
+                return
+            self._evaluation_episode(point)
+        self.evaluations_run += 1
 
     def _evaluation_loop(self) -> None:
         """Role eval: evaluate the newest weights each time they pass the next evaluation point."""
@@ -295,6 +333,9 @@ class LoopBase:
         policy_version: int,
         weights_timesteps: int,
         eval_at_step: int = 0,
+        cut: bool = False,
+        lead_wait_s: float = 0.0,
+        lead_steps: int = 0,
     ) -> None:
         """Send the EpisodeReport of the episode that just ended (the meter, ticks and reward parts
         hold its values)."""
@@ -319,13 +360,17 @@ class LoopBase:
             noise_resamples=self.noise.resamples,
             weights_timesteps=weights_timesteps,
             eval_at_step=eval_at_step,
+            cut=cut,
+            lead_wait_s=lead_wait_s,
+            lead_steps=lead_steps,
         )
         self.report_seq += 1
         self.link.send(report)
         log.info(
-            "%s episode %d: return %.2f, length %d, continuity cost %.3f, %.1f Hz",
+            "%s episode %d%s: return %.2f, length %d, continuity cost %.3f, %.1f Hz",
             "eval" if deterministic else "train",
             self.episodes,
+            " (cut short)" if cut else "",
             episode_return,
             length,
             report.continuity_cost,

@@ -96,6 +96,8 @@ class RolloutLoop(LoopBase):
         """The observation the next step acts on; None: the next step starts an episode (reset)."""
         self._return = 0.0
         self._length = 0
+        self._cut = False
+        """The episode in progress ends otherwise than by the env (a pause, non-finite input)."""
         self._last_step_at = 0.0
         self._eval_point = 0
 
@@ -123,9 +125,10 @@ class RolloutLoop(LoopBase):
             self._evaluation_loop()
         else:
             self._training_loop()
+        self._flush()
+        self._final_evaluation()
         if self.link.estop.is_set():
             self.safety.emergency_stop()
-        self._flush()
         return self.summary()
 
     def _training_loop(self) -> None:
@@ -215,6 +218,7 @@ class RolloutLoop(LoopBase):
                 self._record_safe_step(policy, version, result)  # which ends the episode
                 recorded = 1
             else:
+                self._cut = True
                 self._end_episode(deterministic=False)
         self._wait_while_paused()
         return recorded
@@ -225,7 +229,7 @@ class RolloutLoop(LoopBase):
         assert policy is not None and weights is not None
         self._obs = None  # an evaluation episode starts from a reset
         self._eval_point = point
-        while not self._stopping():
+        while not self._halted():
             if self.link.paused.is_set():  # a paused evaluation episode is dropped and run again
                 if self._obs is not None:
                     self.safety.hold()
@@ -244,6 +248,7 @@ class RolloutLoop(LoopBase):
     def _reset(self) -> bool:
         self._obs = self._reset_env()
         self._return, self._length = 0.0, 0
+        self._cut = False
         return self._obs is not None
 
     def _next_step(self, policy: ActorCriticPolicy, version: int, n: int, purpose: str) -> int:
@@ -302,6 +307,7 @@ class RolloutLoop(LoopBase):
         episode's return, reward parts and continuity cost like any step the robot made."""
         obs = self._obs
         assert obs is not None
+        self._cut = True  # the pause ends this episode, not the env
         next_obs = np.asarray(result[0], dtype=np.float32)
         reward = float(result[1])
         if np.isfinite(next_obs).all() and math.isfinite(reward):
@@ -321,6 +327,7 @@ class RolloutLoop(LoopBase):
         sample: np.ndarray | None = None,
     ) -> None:
         """Record a non-finite step as a truncated transition ending at the last finite observation."""
+        self._cut = True
         action = sample if sample is not None else self._policy_space(policy, self.safety.action)
         self._advance(version, Transition(obs, action, 0.0, obs, False, True), purpose, time.perf_counter())
 
@@ -341,6 +348,7 @@ class RolloutLoop(LoopBase):
             policy_version=weights.version,
             weights_timesteps=weights.num_timesteps,
             eval_at_step=self._eval_point if deterministic else 0,
+            cut=self._cut,
         )
 
     def summary(self) -> dict[str, Any]:

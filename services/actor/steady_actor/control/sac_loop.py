@@ -73,6 +73,13 @@ class ControlLoop(LoopBase):
         self.policy: SACActorPolicy | None = None
         self.sync_timeouts = 0
         self._steps_at_install = 0
+        self.grants_credit = reply.grants_credit
+        self.max_lead_steps = reply.max_lead_steps
+        self.lead_wait_s = 0.0
+        """Time this process waited for training credit (free-running lead bound, sync_at_reset)."""
+        self.lead_waits = 0
+        self.max_lead_seen = 0
+        self._episode_lead = 0
 
     # -- weights ---------------------------------------------------------------------------------
     def _swap(self) -> None:
@@ -116,6 +123,7 @@ class ControlLoop(LoopBase):
             self._evaluation_loop()
         else:
             self._training_loop()
+        self._final_evaluation()
         if self.link.estop.is_set():
             self.safety.emergency_stop()
         return self.summary()
@@ -149,7 +157,7 @@ class ControlLoop(LoopBase):
         self._episode(deterministic=True, eval_at_step=point, swap=False)
 
     def _should_stop(self, *, ignore_limits: bool = False) -> bool:
-        if self.stop.is_set() or self.link.stop_requested.is_set():
+        if self._stopping():
             return True
         if ignore_limits:
             return False
@@ -172,13 +180,18 @@ class ControlLoop(LoopBase):
             return  # an env that keeps failing is retried, not spun on
         obs = reset
         episode_return, length = 0.0, 0
-        done = False
+        done = ended = False
+        self._episode_lead = 0
         while not done:
+            if not deterministic:
+                self._hold_lead()
             if self.link.estop.is_set():
                 self.safety.emergency_stop()
                 break
             if self.link.paused.is_set():
                 self.safety.hold()
+                break
+            if self._halted() if deterministic else self._stopping():
                 break
             now = self._tick()
             action = self._choose(obs, length, deterministic)
@@ -191,7 +204,7 @@ class ControlLoop(LoopBase):
             next_obs, reward, terminated, truncated = result
             episode_return += reward
             length += 1
-            done = bool(terminated or truncated)
+            done = ended = bool(terminated or truncated)
             if not deterministic:
                 version = self.policy_version
                 step = Transition(obs, action, reward, next_obs, terminated, truncated)
@@ -200,7 +213,7 @@ class ControlLoop(LoopBase):
                 if self.settings.max_steps and self.steps_total >= self.settings.max_steps:
                     done = True
             obs = next_obs
-            if (self.stop.is_set() or self.link.stop_requested.is_set()) and not self.link.estop.is_set():
+            if (self._halted() if deterministic else self._stopping()) and not self.link.estop.is_set():
                 break  # an estop goes round once more: the top of the loop holds the safe action
         if not deterministic:
             self.episodes += 1
@@ -208,7 +221,7 @@ class ControlLoop(LoopBase):
             self._flush()
         if length == 0:
             return  # paused or stopped before the first step: nothing to report
-        self._report(deterministic, length, episode_return, eval_at_step)
+        self._report(deterministic, length, episode_return, eval_at_step, cut=not ended)
         if not deterministic and self.settings.sync_at_reset:
             self._await_fresh_weights()
 
@@ -227,7 +240,9 @@ class ControlLoop(LoopBase):
         """What the policy sees: `obs` through the installed weights' normalizer, if any."""
         return obs if self.normalizer is None else self.normalizer(obs)
 
-    def _report(self, deterministic: bool, length: int, episode_return: float, eval_at_step: int) -> None:
+    def _report(
+        self, deterministic: bool, length: int, episode_return: float, eval_at_step: int, *, cut: bool
+    ) -> None:
         self._send_report(
             deterministic=deterministic,
             length=length,
@@ -235,7 +250,59 @@ class ControlLoop(LoopBase):
             policy_version=self.policy_version,
             weights_timesteps=self._acting_timesteps(deterministic),
             eval_at_step=eval_at_step,
+            cut=cut,
+            lead_wait_s=self.lead_wait_s,
+            lead_steps=0 if deterministic else self._episode_lead,
         )
+
+    # -- training credit (the learner's rate limiter, steady_learner.credit) -----------------------
+    @property
+    def lead(self) -> int:
+        """This actor's steps the learner has not yet trained on and published weights for."""
+        return self.steps_total - self.link.settled_transitions()
+
+    def _hold_lead(self) -> None:
+        """Before a training step: note the lead, and when free-running (control_hz 0) wait while it
+        is at the run's bound. A real-time actor never waits here (only at a reset, sync_at_reset)."""
+        if not self.grants_credit:
+            return
+        lead = self.lead
+        self._episode_lead = max(self._episode_lead, lead)
+        self.max_lead_seen = max(self.max_lead_seen, lead)
+        bound = self.max_lead_steps
+        if bound and self.settings.control_hz == 0 and lead >= bound:
+            self._wait_for_credit(bound - 1, timeout_s=None)
+
+    def _wait_for_credit(self, at_most: int, *, timeout_s: float | None) -> bool:
+        """Send the partial batch and wait until the lead is at most `at_most` (False: the timeout
+        passed first). A stop, pause or estop ends the wait at once."""
+        self._flush()  # the learner can only train on what it has
+        ledger = self.link.credit
+        started = last_said = time.monotonic()
+        reached = True
+        while True:
+            ledger.granted_event.clear()
+            if self.lead <= at_most or self._should_stop(ignore_limits=True) or self.link.paused.is_set():
+                break
+            now = time.monotonic()
+            if timeout_s is not None and now - started >= timeout_s:
+                reached = False
+                break
+            if now - last_said >= 10.0:
+                log.info(
+                    "waiting for the learner to train: %d of this actor's steps not yet trained on "
+                    "(goes on at %d), %.0f s so far",
+                    self.lead,
+                    at_most,
+                    now - started,
+                )
+                last_said = now
+            ledger.granted_event.wait(0.01)
+            if self.warming_up:
+                self._swap()
+        self.lead_wait_s += time.monotonic() - started
+        self.lead_waits += 1
+        return reached
 
     def _acting_timesteps(self, deterministic: bool) -> int:
         """Learner steps of the weights that chose this episode's actions (0: warm-up random)."""
@@ -244,6 +311,20 @@ class ControlLoop(LoopBase):
         return self.weights.num_timesteps
 
     def _await_fresh_weights(self) -> None:
+        """sync_at_reset: wait until the learner has trained on all of this actor's steps and
+        published those weights (bounded by sync_timeout_s; counted in sync_timeouts when it runs
+        out). A learner that grants no credit (older than protocol 5): wait for weights whose step
+        count reaches this actor's own."""
+        if self.grants_credit:
+            if not self._wait_for_credit(0, timeout_s=self.settings.sync_timeout_s):
+                self.sync_timeouts += 1
+                log.warning(
+                    "the learner had not trained on step %d within %.0f s",
+                    self.steps_total,
+                    self.settings.sync_timeout_s,
+                )
+            self._swap()
+            return
         deadline = time.monotonic() + self.settings.sync_timeout_s
         while time.monotonic() < deadline and not self._should_stop(ignore_limits=True):
             self._swap()
@@ -261,6 +342,11 @@ class ControlLoop(LoopBase):
             **super().summary(),
             "exploration": self.explorer.name,
             "sync_timeouts": self.sync_timeouts,
+            "grants_credit": self.grants_credit,
+            "max_lead_steps": self.max_lead_steps,
+            "max_lead_seen": self.max_lead_seen,
+            "lead_wait_s": self.lead_wait_s,
+            "lead_waits": self.lead_waits,
         }
 
 

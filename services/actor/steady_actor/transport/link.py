@@ -34,6 +34,7 @@ from steady_shared.protocol.messages import (
     ActorHello,
     BatchAck,
     Command,
+    Credit,
     EpisodeReport,
     HelloReply,
     PolicyWeights,
@@ -42,6 +43,7 @@ from steady_shared.protocol.messages import (
 from steady_shared.ratelog import RateLimitedLog
 
 from steady_actor.control.weights import Ready, build_policy
+from steady_actor.transport.credit import CreditLedger
 from steady_actor.transport.delivery import Delivery
 from steady_actor.transport.outbox import Outbox
 from steady_actor.transport.spool import Held, Spool
@@ -106,12 +108,14 @@ class ActorLink:
         if self.directory is not None:
             self._restore(self.directory)
         self.delivery = Delivery(self.spool, incarnation, ack_timeout_s=ack_timeout_s)
+        self.credit = CreditLedger(incarnation)
         self.spooler = Spooler(
             self.handoff,
             self.spool,
             lambda: incarnation if self.delivery.acks else 0,
             directory=self.directory,
             max_message_bytes=max_message_bytes,
+            on_numbered=self.credit.numbered,
         )
         self.reply: HelloReply | None = None
         self.stop_requested = threading.Event()
@@ -124,6 +128,10 @@ class ActorLink:
         """perf_counter time the estop command arrived (0: none)."""
         self.estop_unix: float | None = None
         """Wall-clock time the estop command arrived (for measuring api-to-actor latency)."""
+        self.final_eval: Command | None = None
+        """The learner's latest `evaluate` command for this actor (the run's final evaluation)."""
+        self.final_eval_requested = threading.Event()
+        """Set by the first `evaluate` command: training ends, the final evaluation follows."""
         self.reseed_to: int | None = None
         """A noise seed from a reseed command, taken by the loop at its next episode start."""
         self.sent_reports = 0
@@ -154,6 +162,7 @@ class ActorLink:
         self._weights_sub = session.declare_subscriber(self.keys.weights(), self._on_weights)
         self._commands_sub = session.declare_subscriber(self.keys.commands(), self._on_command)
         self._ack_sub = session.declare_subscriber(self.keys.ack(hello.actor_id), self._on_ack)
+        self._credit_sub = session.declare_subscriber(self.keys.credit(hello.actor_id), self._on_credit)
         self._alive_sub = session.liveliness().declare_subscriber(
             self.keys.learner_alive(), self._on_learner_liveliness, history=True
         )
@@ -330,15 +339,33 @@ class ActorLink:
             self._learner_alive.clear()
             self._accepted.clear()  # a learner that comes back must accept us again
 
-    def _on_ack(self, sample: zenoh.Sample) -> None:
+    def _own(self, sample: zenoh.Sample, kind: type[BatchAck] | type[Credit], what: str) -> Any:
+        """The message of `kind` in `sample` if it decodes and is for this run and actor, else None."""
         try:
-            ack = decode(sample.payload.to_bytes(), expect=BatchAck)
+            message = decode(sample.payload.to_bytes(), expect=kind)
         except ProtocolError as error:
-            self._log.warning("ack", f"ignored an unreadable ack: {error}")
-            return
-        if ack.run_id != self.hello.run_id or ack.actor_id != self.hello.actor_id:
-            return
-        self.delivery.on_ack(ack)
+            self._log.warning(what, f"ignored an unreadable {what}: {error}")
+            return None
+        if message.run_id != self.hello.run_id or message.actor_id != self.hello.actor_id:
+            return None
+        return message
+
+    def _on_ack(self, sample: zenoh.Sample) -> None:
+        if (ack := self._own(sample, BatchAck, "ack")) is not None:
+            self.delivery.on_ack(ack)
+
+    def _on_credit(self, sample: zenoh.Sample) -> None:
+        if (credit := self._own(sample, Credit, "credit")) is not None:
+            self.credit.on_credit(credit)
+
+    def settled_transitions(self) -> int:
+        """This process's recorded transitions the learner no longer owes training for: granted by
+        its credit, or dropped before they got a number (full hand-over queue, unencodable)."""
+        return (
+            self.credit.granted_transitions
+            + self.handoff.dropped_transitions
+            + self.spooler.unsendable_transitions
+        )
 
     # -- incoming --------------------------------------------------------------------------------
     def _on_weights(self, sample: zenoh.Sample) -> None:
@@ -352,6 +379,13 @@ class ActorLink:
             self._log.warning("command", f"ignored an unreadable command: {error}")
             return
         if command.run_id != self.hello.run_id or command.actor_id not in ("", self.hello.actor_id):
+            return
+        if command.command == "evaluate":
+            if command.actor_id == self.hello.actor_id:  # addressed to one actor only
+                previous, self.final_eval = self.final_eval, command
+                if previous is None or previous.weights_version != command.weights_version:
+                    log.info("command evaluate (weights v%d): %s", command.weights_version, command.reason)
+                self.final_eval_requested.set()
             return
         log.info("command %s: %s", command.command, command.reason)
         if command.command == "estop":
@@ -448,6 +482,7 @@ class ActorLink:
             self._weights_sub,
             self._commands_sub,
             self._ack_sub,
+            self._credit_sub,
             self._publisher,
             self._reports,
         ):

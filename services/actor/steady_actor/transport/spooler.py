@@ -56,11 +56,14 @@ class Spooler:
         *,
         directory: SpoolDir | None = None,
         max_message_bytes: int,
+        on_numbered: Callable[[int, int], None] | None = None,
     ) -> None:
         self.inbox, self.spool, self.directory = inbox, spool, directory
         self._incarnation = incarnation
         """The incarnation to write: the actor's against a version-3 learner, 0 against version 2."""
         self._max_bytes = max_message_bytes
+        self._on_numbered = on_numbered
+        """Told (seq, transitions) of each batch once it holds its number (the credit ledger)."""
         self.unsendable_batches = 0
         self.unsendable_transitions = 0
         self.disk_errors = 0
@@ -109,6 +112,8 @@ class Spooler:
                 return
             written = self._persist(held)  # before the sender can see it: nothing is sent unspooled
             if self.spool.commit(held):
+                if self._on_numbered is not None:
+                    self._on_numbered(held.seq, held.transitions)
                 return
             if written and self.directory is not None:  # the learner moved the numbering on: again
                 self.directory.unwrite(held.seq)

@@ -77,6 +77,8 @@ class Inbox:
         self._stop = stop
         self.spill = spill
         self._acks = AckCoalescer(self._send_ack, interval_s=ack_interval_s)
+        self._marks: dict[str, tuple[int, int]] = {}
+        self._marks_lock = threading.Lock()
         self._log = RateLimitedLog(log)
 
     # -- queries ---------------------------------------------------------------------------------
@@ -143,12 +145,13 @@ class Inbox:
     def _pass(self, transitions: Any, reports: Any, commands: Any) -> bool:
         busy = self.answer_queries()
         handed: list[Handed] = []
+        marks: dict[str, tuple[int, int]] = {}
         for _ in range(BATCHES_PER_PASS):
             sample = transitions.try_recv()
             if sample is None:
                 break
             busy = True
-            self._guarded("a transition batch", self._on_batch, sample, handed)
+            self._guarded("a transition batch", self._on_batch, sample, handed, marks)
         for _ in range(REPORTS_PER_PASS):
             sample = reports.try_recv()
             if sample is None:
@@ -161,7 +164,18 @@ class Inbox:
             self._guarded("a command", lambda s: self._on_command(s.payload.to_bytes()), sample)
         self.flush()
         self._hand_over(handed)
+        if marks and not self._stop.is_set():
+            with self._marks_lock:  # after the hand-over: every batch below a mark is queued or spilled
+                self._marks.update(marks)
         return busy
+
+    def handed_marks(self) -> dict[str, tuple[int, int]]:
+        """Per actor id, (incarnation, next_seq): every batch of that incarnation below next_seq is
+        settled (stored and handed to the main thread, or refused and counted). Read by the main
+        thread before it drains, so that everything below a mark is drained when the hand-over is
+        empty (the training credit, `steady_learner.credit`)."""
+        with self._marks_lock:
+            return dict(self._marks)
 
     def flush(self) -> None:
         """Flush the write-ahead log, then send the acknowledgements that are due."""
@@ -173,10 +187,11 @@ class Inbox:
                 return
         self._acks.flush(time.monotonic())
 
-    def _on_batch(self, sample: Any, handed: list[Handed]) -> None:
+    def _on_batch(self, sample: Any, handed: list[Handed], marks: dict[str, tuple[int, int]]) -> None:
         intake = self.ingest.accept_batch(sample.payload.to_bytes(), self._key_actor(sample))
         if intake.ack is not None:
             self._acks.note(intake.ack)
+            marks[intake.ack.actor_id] = (intake.ack.incarnation, intake.ack.next_seq)
         if intake.batch is not None:
             handed.append((intake.batch, intake.position))
 

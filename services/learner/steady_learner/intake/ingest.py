@@ -206,10 +206,13 @@ class Ingest:
             return self._reject("algorithm_mismatch", f"actor {hello.actor_id} refused: {reason}")
         return ""
 
-    def actor_ids(self, *, role: str) -> list[str]:
-        """Admitted actors with this role (train or eval), sorted."""
+    def actor_ids(self, *, role: str, protocol: int = 0) -> list[str]:
+        """Admitted actors with this role (train or eval), sorted; with `protocol`, only those that
+        speak that schema version or a later one."""
         with self._lock:
-            return sorted(a for a, hello in self.actors.items() if hello.role == role)
+            return sorted(
+                a for a, hello in self.actors.items() if hello.role == role and hello.protocol >= protocol
+            )
 
     # -- data ------------------------------------------------------------------------------------
     def accept_batch(self, payload: bytes, key_actor: str | None = None) -> Intake:

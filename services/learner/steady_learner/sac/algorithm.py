@@ -34,6 +34,7 @@ class SACAlgorithm(Algorithm):
     """SB3's SAC trained on transitions streamed by the actors."""
 
     name = "sac"
+    grants_credit = True
     actions_in_space = True
 
     def __init__(self, settings: LearnerSettings, params: SACParams, exploration: Exploration) -> None:
@@ -232,13 +233,22 @@ class SACAlgorithm(Algorithm):
     def work_left(self) -> bool:
         return self.schedule.owed >= 1
 
+    def caught_up(self) -> bool:
+        """Every gradient step owed is done, and the weights with them are published."""
+        return self.schedule.owed < 1 and self._updates_since_publish == 0
+
     def publish_due(self, now: float) -> bool:
-        """ratio mode: after `publish_every_updates` gradient steps, or `publish_every_s` with at least
-        one; episodic mode: once an episode ended and its gradient steps are done."""
+        """ratio mode: once the gradient steps owed are done (actors may be waiting for the credit),
+        after `publish_every_updates` gradient steps, or `publish_every_s` with at least one;
+        episodic mode: once an episode ended and its gradient steps are done."""
         if self.settings.train_mode == "episodic":
             return self._episode_pending_publish and self.schedule.owed < 1
-        return self._updates_since_publish >= self.settings.publish_every_updates or (
-            self._updates_since_publish > 0 and now - self._last_publish >= self.settings.publish_every_s
+        if self._updates_since_publish == 0:
+            return False
+        return (
+            self.schedule.owed < 1
+            or self._updates_since_publish >= self.settings.publish_every_updates
+            or now - self._last_publish >= self.settings.publish_every_s
         )
 
     def export(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -256,4 +266,14 @@ class SACAlgorithm(Algorithm):
         self._last_publish = now
 
     def metrics(self) -> dict[str, float]:
-        return {"learner/owed_updates": float(self.schedule.owed), **self._train_metrics}
+        """Training metrics, with the update-to-data ratio achieved beside the one the
+        hyperparameters' schedule asks for (both per env step past learning_starts)."""
+        done = int(self._model._n_updates) if self._model is not None else 0
+        past = max(0, self._num_timesteps - self.params.learning_starts)
+        due = done + self.schedule.owed + self.schedule.held
+        return {
+            "learner/owed_updates": float(self.schedule.owed + self.schedule.held),
+            "train/updates_per_step": done / past if past else 0.0,
+            "train/scheduled_updates_per_step": due / past if past else 0.0,
+            **self._train_metrics,
+        }
