@@ -82,7 +82,7 @@ def test_n_envs_and_workers_are_one_number() -> None:
             "hyperparams.policy_kwargs",
             "squash_output needs use_sde",
         ),
-        ({"hyperparams": {"use_sde": False}}, "exploration", "use_sde"),
+        ({"hyperparams": {"use_sde": False}, "exploration": {"name": "gsde"}}, "exploration", "use_sde"),
         ({"exploration": {"name": "ou"}}, "exploration", "gsde (use_sde true"),
         ({"train_mode": "episodic"}, "train_mode", "sac setting"),
         ({"sync_at_reset": True}, "sync_at_reset", "sac setting"),

@@ -52,6 +52,29 @@ def test_checkpoint_download_refuses_links_and_paths_outside_the_run(
     assert admin.get(f"/api/v1/runs/{other['id']}/checkpoints/model.zip").status_code == 404
 
 
+def test_a_normalize_runs_vecnormalize_pkl_is_listed_and_served_but_no_other_pickle(
+    api: ApiServer, admin: httpx.Client, tmp_path: Path
+) -> None:
+    run = make_run(admin, name="normalized")
+    folder = api.runs_dir / run["id"] / "checkpoint"
+    folder.mkdir(parents=True)
+    (folder / "model.zip").write_bytes(b"PK model")
+    (folder / "vecnormalize.pkl").write_bytes(b"pickled VecNormalize")
+    (folder / "replay_buffer.pkl").write_bytes(b"not served")
+    (folder / "state.json").write_text('{"num_timesteps": 1234}')
+    base = f"/api/v1/runs/{run['id']}/checkpoints"
+    listed = {c["name"]: c for c in admin.get(base).json()}
+    assert set(listed) == {"model.zip", "vecnormalize.pkl"}
+    assert listed["vecnormalize.pkl"]["num_timesteps"] == 1234
+    response = admin.get(f"{base}/vecnormalize.pkl")
+    assert response.content == b"pickled VecNormalize"
+    assert response.headers["content-type"] == "application/octet-stream"
+    assert admin.get(f"{base}/replay_buffer.pkl").status_code == 404
+    (folder / "vecnormalize.pkl").unlink()
+    (folder / "vecnormalize.pkl").symlink_to(api.db_path)  # a link under the right name: never served
+    assert admin.get(f"{base}/vecnormalize.pkl").status_code == 404
+
+
 def test_dot_run_ids_are_refused(admin: httpx.Client) -> None:
     before = admin.get("/api/v1/runs").json()["total"]
     for run_id in (".", "..", "..."):

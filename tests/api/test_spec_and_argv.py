@@ -76,16 +76,53 @@ def test_what_the_api_accepts_the_learner_accepts(hyper: dict[str, Any]) -> None
     SACParams.from_zoo({**given, "n_timesteps": spec.total_timesteps})
 
 
-def test_use_sde_false_without_a_strategy_is_refused_naming_the_field() -> None:
-    """Item 14: the default strategy (gsde) disagrees; this was accepted and then failed when read."""
+@pytest.mark.parametrize(
+    "algorithm, hyper, strategy",
+    [
+        ("sac", {}, "gaussian"),  # a Zoo entry without use_sde explores as in the Zoo (issue 14)
+        ("sac", {"use_sde": False}, "gaussian"),
+        ("sac", {"use_sde": True}, "gsde"),
+        ("ppo", {}, "gaussian"),
+        ("ppo", {"use_sde": True}, "gsde"),
+    ],
+)
+def test_without_a_strategy_the_hyperparameters_use_sde_decides(
+    algorithm: str, hyper: dict[str, Any], strategy: str
+) -> None:
+    spec = RunSpec.model_validate(
+        {"name": "x", "env": "Pendulum-v1", "algorithm": algorithm, "hyperparams": hyper}
+    )
+    assert spec.exploration_name == strategy
+    assert spec.stored()["exploration"]["name"] == strategy  # stored resolved: a later default cannot move it
+
+
+def test_use_sde_that_disagrees_with_the_strategy_is_refused_naming_the_field() -> None:
     with pytest.raises(ValidationError, match=r"hyperparams\.use_sde: false disagrees .*'gsde'"):
-        RunSpec.model_validate({"name": "x", "env": "Pendulum-v1", "hyperparams": {"use_sde": False}})
+        RunSpec.model_validate(
+            {
+                "name": "x",
+                "env": "Pendulum-v1",
+                "hyperparams": {"use_sde": False},
+                "exploration": {"name": "gsde"},
+            }
+        )
 
 
 def test_a_stored_spec_that_no_longer_validates_is_read_with_its_reason() -> None:
-    stored = {"name": "x", "env": "Pendulum-v1", "hyperparams": {"use_sde": False}, "odd": object()}
+    stored = {
+        "name": "x",
+        "env": "Pendulum-v1",
+        "hyperparams": {"use_sde": False},
+        "exploration": {"name": "gsde"},
+        "odd": object(),
+    }
     spec, error = RunSpec.read_stored(stored, "run-1")
-    assert spec == {"name": "x", "env": "Pendulum-v1", "hyperparams": {"use_sde": False}}
+    assert spec == {
+        "name": "x",
+        "env": "Pendulum-v1",
+        "hyperparams": {"use_sde": False},
+        "exploration": {"name": "gsde"},
+    }
     assert error is not None and "use_sde" in error
     assert RunSpec.read_stored(["not", "a", "mapping"], "run-2")[1] is not None
     with pytest.raises(api_spec.StoredSpecError, match="use_sde"):

@@ -139,11 +139,11 @@ def learner_argv(
         if "n_envs" not in given:
             argv += ["-p", f"n_envs={spec.workers}"]
         if "use_sde" not in given:
-            argv += ["-p", f"use_sde={yaml_value(ON_POLICY_STRATEGIES[spec.exploration.name])}"]
+            argv += ["-p", f"use_sde={yaml_value(ON_POLICY_STRATEGIES[spec.exploration_name])}"]
         if "sde_sample_freq" not in given and spec.exploration.params.get("sample_freq") not in (None, 0):
             # PPO/A2C resample as sde_sample_freq says: the strategy's sample_freq is that key
             argv += ["-p", f"sde_sample_freq={spec.exploration_strategy().sample_freq}"]
-    argv += ["--exploration", spec.exploration.name]
+    argv += ["--exploration", spec.exploration_name]
     for key, param in spec.exploration.params.items():
         argv += ["-e", f"{key}={yaml_value(param)}"]
     return [*argv, *settings.learner_extra_args]

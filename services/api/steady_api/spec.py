@@ -214,13 +214,17 @@ def _refuse(loc: tuple[str, ...], message: str, given: Any) -> None:
 class ExplorationSpec(_Model):
     """The exploration strategy (`steady_shared.exploration.strategies.STRATEGIES`) and its parameters."""
 
-    name: str = Field(default="gsde", description=f"One of {', '.join(STRATEGIES)}.")
+    name: str | None = Field(
+        default=None,
+        description=f"One of {', '.join(STRATEGIES)}. Default (null): what the hyperparameters imply, as in "
+        "SB3 and the RL Zoo: gsde when use_sde is true, gaussian otherwise.",
+    )
     params: dict[str, int | float | bool | str] = Field(default_factory=dict)
 
     @field_validator("name")
     @classmethod
-    def _name(cls, value: str) -> str:
-        if value not in STRATEGIES:
+    def _name(cls, value: str | None) -> str | None:
+        if value is not None and value not in STRATEGIES:
             raise ValueError(f"unknown exploration strategy {value!r}; choose one of {', '.join(STRATEGIES)}")
         return value
 
@@ -277,7 +281,8 @@ class RunSpec(_Model):
         description="The algorithm's hyperparameters (SACHyperparams, PPOHyperparams or A2CHyperparams).",
     )
     exploration: ExplorationSpec = Field(default_factory=ExplorationSpec, validate_default=True)
-    """Validated even when left out: the default strategy (gsde) must agree with hyperparams.use_sde."""
+    """Validated even when left out: without a name, the strategy the hyperparameters imply (gsde with
+    use_sde true, else gaussian)."""
     # the run options (steady_shared.params.run): default, range and description declared there
     workers: int = _run_field("workers")
     shared_noise: bool = _run_field("shared_noise")
@@ -384,7 +389,7 @@ class RunSpec(_Model):
                 f"{self.min_workers} is more than the run's {self.workers} worker(s)",
                 self.min_workers,
             )
-        use_sde = ON_POLICY_STRATEGIES.get(self.exploration.name)
+        use_sde = ON_POLICY_STRATEGIES.get(self.exploration_name)
         declaration = params_class(self.algorithm)
         try:
             implied = {} if use_sde is None else {"use_sde": use_sde}
@@ -399,16 +404,20 @@ class RunSpec(_Model):
     @classmethod
     def _exploration(cls, value: ExplorationSpec, info: ValidationInfo) -> ExplorationSpec:
         algorithm = info.data.get("algorithm")
+        hyper = info.data.get("hyperparams")
+        if value.name is None:  # what the hyperparameters imply (SB3's use_sde default is false)
+            use_sde = isinstance(hyper, _Hyperparams) and hyper.given().get("use_sde") is True
+            value = value.model_copy(update={"name": "gsde" if use_sde else "gaussian"})
         if algorithm in ON_POLICY and value.name not in ON_POLICY_STRATEGIES:
             raise ValueError(
                 f"a {algorithm} run explores with its policy's own distribution: gsde (use_sde true, a "
                 f"matrix per worker) or gaussian (use_sde false), not {value.name}"
             )
-        hyper = info.data.get("hyperparams")
         if not isinstance(hyper, _Hyperparams):
             return value  # the hyperparameters were refused: that error is reported on its own
         chosen = hyper.given()
         freq = chosen.get("sde_sample_freq")
+        assert value.name is not None
         try:
             parsed = Exploration.parse(value.name, value.params, sde_sample_freq=-1 if freq is None else freq)
             check_exploration(chosen, parsed, value.params)
@@ -429,11 +438,18 @@ class RunSpec(_Model):
             values[declared.name] = value
         return values
 
+    @property
+    def exploration_name(self) -> str:
+        """The run's strategy (the one the hyperparameters imply when the spec named none)."""
+        name = self.exploration.name
+        assert name is not None  # filled in by validation
+        return name
+
     def exploration_strategy(self) -> Exploration:
         """The validated strategy with its defaults filled in."""
         freq = self.hyperparams.given().get("sde_sample_freq")
         return Exploration.parse(
-            self.exploration.name, self.exploration.params, sde_sample_freq=-1 if freq is None else freq
+            self.exploration_name, self.exploration.params, sde_sample_freq=-1 if freq is None else freq
         )
 
     def stored(self) -> dict[str, Any]:

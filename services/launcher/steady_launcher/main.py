@@ -175,7 +175,12 @@ def main(argv: list[str] | None = None) -> int:
         if code in (0, 130):
             print_summary(api_run_dir, code == 130)
         return code
-    print(f"run {run_id}: learner + {args.actors} actor(s) on {args.env}, outputs in {run_dir}", flush=True)
+    exploration = args.exploration or ("gsde" if params.use_sde else "gaussian")
+    print(
+        f"run {run_id}: learner + {args.actors} actor(s) on {args.env}, {args.algo} with {exploration} "
+        f"exploration, outputs in {run_dir}",
+        flush=True,
+    )
     logs = run_dir / "processes"
     learner = start("learner", "steady_learner.main", learner_command(args, run_id, run_dir, endpoint), logs)
     actors = [
@@ -225,6 +230,10 @@ def print_summary(run_dir: Path, interrupted: bool) -> None:
     learner: dict[str, Any] = json.loads(summary_path.read_text())
     counters = learner.get("counters", {})
     print("stopped by Ctrl-C" if interrupted else "training budget done")
+    exploration = learner.get("exploration") or {}
+    if exploration:
+        params = ", ".join(f"{k}={v}" for k, v in (exploration.get("params") or {}).items())
+        print(f"exploration: {exploration.get('name')}" + (f" ({params})" if params else ""))
     print(
         f"learner: {learner['num_timesteps']} steps, {learner['n_updates']} gradient steps, "
         f"{learner['episodes']} episodes, weights v{learner['weights_version']}, "

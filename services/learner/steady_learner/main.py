@@ -20,6 +20,8 @@ from steady_learner.sac.algorithm import SACAlgorithm
 from steady_learner.service import Learner
 from steady_learner.settings import LearnerSettings, build_parser, settings_from_args
 
+log = logging.getLogger(__name__)
+
 
 def run_exploration(
     settings: LearnerSettings, params: SACParams, given: Mapping[str, Any] | None = None
@@ -27,6 +29,13 @@ def run_exploration(
     """The run's strategy: the flag, or what the hyperparameters imply (use_sde: gsde, else gaussian).
     A `use_sde` among the `given` hyperparameters must agree with the strategy (HyperparamError)."""
     name = settings.exploration or ("gsde" if params.use_sde else "gaussian")
+    if settings.exploration is None:
+        log.info(
+            "exploration %s: the hyperparameters' use_sde is %s%s",
+            name,
+            str(params.use_sde).lower(),
+            "" if "use_sde" in (given or {}) else " (SB3's default)",
+        )
     strategy = Exploration.parse(name, settings.exploration_params, sde_sample_freq=params.sde_sample_freq)
     check_exploration(given or {}, strategy, settings.exploration_params)
     return strategy

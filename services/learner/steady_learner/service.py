@@ -192,10 +192,14 @@ class Learner:
             self._publish()
         token = session.liveliness().declare_token(keys.learner_alive())
         log.info(
-            "learner for run %s ready (%s, mode %s)",
+            "learner for run %s ready (%s, mode %s, exploration %s%s)",
             self.settings.run_id,
             self.algorithm.name,
             self.settings.train_mode,
+            self.exploration.name,
+            f", at most {self.settings.max_lead_steps} steps per actor ahead of training"
+            if self.credit is not None and self.settings.max_lead_steps
+            else "",
         )
         try:
             self._main_loop()

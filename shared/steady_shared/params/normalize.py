@@ -28,6 +28,10 @@ _PARSERS = {
 NORMALIZE_KEYS = tuple(_PARSERS)
 """The VecNormalize keywords a ``normalize`` mapping may set."""
 
+VECNORMALIZE_FILE = "vecnormalize.pkl"
+"""SB3's pickled ``VecNormalize`` that a ``normalize`` run's checkpoint folder holds beside
+``model.zip``, under the name RL Zoo gives it (its ``enjoy`` and ``VecNormalize.load`` read it)."""
+
 _REFUSED = {
     "training": "statistics are always updated during training and frozen for evaluation",
     "norm_obs_keys": "observations are flat vectors (no dict observations)",

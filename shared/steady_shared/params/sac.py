@@ -372,8 +372,13 @@ class SACParams(ZooParams):
         ),
     )
     use_sde: bool = field(
-        default=True,
-        metadata=about(boolean, "bool", "Train a gSDE policy (must agree with the exploration strategy)."),
+        default=False,
+        metadata=about(
+            boolean,
+            "bool",
+            "Train a gSDE policy (SB3's default: false, Gaussian noise); without an --exploration, true "
+            "explores with gsde and false with gaussian (a given value must agree with the strategy).",
+        ),
     )
     sde_sample_freq: int = field(
         default=-1,

@@ -1,4 +1,5 @@
-"""A run's checkpoints: the SB3 model zips its learner wrote under run_dir/checkpoint."""
+"""A run's checkpoints: the SB3 model zips its learner wrote under run_dir/checkpoint, and for a
+`normalize` run the `vecnormalize.pkl` beside them (SB3's VecNormalize, which RL Zoo's enjoy reads)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from pathlib import Path
 
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse
+from steady_shared.params.normalize import VECNORMALIZE_FILE
 
 from steady_api.deps import DbDep, RunId, StaffDep, readable_run
 from steady_api.schemas import CheckpointOut, responses
@@ -34,17 +36,20 @@ def _checkpoints(run_dir: Path) -> dict[str, Path]:
     directory = run_dir / "checkpoint"
     if directory.is_symlink() or not directory.is_dir() or not directory.resolve().is_relative_to(root):
         return {}
+    found = [*sorted(directory.glob("*.zip")), directory / VECNORMALIZE_FILE]
     return {
         p.name: p
-        for p in sorted(directory.glob("*.zip"))
-        if not p.name.startswith(".") and NAME.match(p.name) and _inside(p, root)
+        for p in found
+        if not p.name.startswith(".")
+        and (NAME.match(p.name) or p.name == VECNORMALIZE_FILE)
+        and _inside(p, root)
     }
 
 
 def _timesteps(path: Path) -> int | None:
-    """The step count a model zip belongs to: state.json for the latest (model.zip), else the
-    number in the name (model_<steps>.zip)."""
-    if path.name == "model.zip":
+    """The step count a checkpoint file belongs to: state.json for the latest (model.zip and
+    vecnormalize.pkl), else the number in the name (model_<steps>.zip)."""
+    if path.name in ("model.zip", VECNORMALIZE_FILE):
         try:
             return int(json.loads((path.parent / "state.json").read_text())["num_timesteps"])
         except (OSError, ValueError, KeyError, TypeError):
@@ -76,13 +81,21 @@ def list_checkpoints(run_id: RunId, db: DbDep, principal: StaffDep) -> list[Chec
 @router.get(
     "/{name}",
     response_class=FileResponse,
-    responses={**ERRORS, 200: {"content": {"application/zip": {}}, "description": "The SB3 model zip."}},
+    responses={
+        **ERRORS,
+        200: {
+            "content": {"application/zip": {}, "application/octet-stream": {}},
+            "description": "The SB3 model zip, or the run's vecnormalize.pkl.",
+        },
+    },
 )
 def download_checkpoint(run_id: RunId, name: str, db: DbDep, principal: StaffDep) -> FileResponse:
-    """The SB3 zip (`SAC.load` opens it). Only names listed by the checkpoint list are served: a
-    symbolic link or a path leaving the run folder is a 404."""
+    """The SB3 zip (`SAC.load` opens it), or `vecnormalize.pkl` (`VecNormalize.load` opens it). Only
+    names listed by the checkpoint list are served: a symbolic link or a path leaving the run folder
+    is a 404."""
     run = readable_run(principal, db, run_id, robot_allowed=False)
     path = _checkpoints(Path(run.run_dir)).get(name)
     if path is None or not _inside(path, Path(run.run_dir).resolve()):
         raise HTTPException(404, detail=f"run {run_id} has no checkpoint {name!r}")
-    return FileResponse(path, media_type="application/zip", filename=f"{run_id}-{name}")
+    media = "application/octet-stream" if name == VECNORMALIZE_FILE else "application/zip"
+    return FileResponse(path, media_type=media, filename=f"{run_id}-{name}")

@@ -363,6 +363,6 @@ def worker_noise(
     worker = _training_worker_or_409(db, run_id, slot)
     spec = RunSpec.from_stored(run.spec)
     try:
-        return _noise(services, run_id, worker, spec.exploration.name, spec.algorithm)
+        return _noise(services, run_id, worker, spec.exploration_name, spec.algorithm)
     except NoiseUnavailable as error:
         raise HTTPException(409, detail=str(error)) from None

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.running_mean_std import RunningMeanStd as SB3RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
-from steady_shared.params.normalize import NormalizeSpec
+from steady_shared.params.normalize import VECNORMALIZE_FILE, NormalizeSpec
 from steady_shared.policies.obs_normalization import ObsNormalizer, RunningMeanStd, to_weights
 
 __all__ = ["FILE", "SB3_FILE", "RunningNormalization", "from_spec"]
@@ -43,7 +43,7 @@ __all__ = ["FILE", "SB3_FILE", "RunningNormalization", "from_spec"]
 FILE = "normalization.json"
 """The state file's name inside a checkpoint folder (next to ``model.zip``)."""
 
-SB3_FILE = "vecnormalize.pkl"
+SB3_FILE = VECNORMALIZE_FILE
 """SB3's pickled ``VecNormalize`` inside a checkpoint folder, as RL Zoo names it."""
 
 _FORMAT = 1
