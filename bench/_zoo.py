@@ -44,8 +44,11 @@ def sb3_kwargs(entry: dict[str, Any]) -> dict[str, Any]:
         kwargs["train_freq"] = (int(kwargs["train_freq"][0]), str(kwargs["train_freq"][1]))
     if "policy_kwargs" in kwargs:
         kwargs["policy_kwargs"] = _policy_kwargs(kwargs["policy_kwargs"])
-    if "learning_rate" in kwargs:
-        kwargs["learning_rate"] = float(kwargs["learning_rate"])
+    if "learning_rate" in kwargs:  # a number, or the Zoo's lin_<x>: SB3's linear schedule from x
+        from steady_learner.common.params import sb3_schedule
+
+        rate = kwargs["learning_rate"]
+        kwargs["learning_rate"] = sb3_schedule(rate if isinstance(rate, str) else float(rate))
     return kwargs
 
 

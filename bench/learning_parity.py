@@ -1,7 +1,9 @@
-"""Learning parity: Steady with one actor vs plain SB3 `SAC(use_sde=True).learn`, same hyperparameters.
+"""Learning parity and the paper's table: Steady with 1 or N actors vs plain SB3 `SAC.learn`, same
+hyperparameters, for gSDE and Gaussian exploration side by side.
 
-For each seed and training mode the script runs two jobs, at most `--jobs` at a time (a Steady job,
-learner plus actor, counts as one: its actor mostly sleeps or waits):
+For each seed, training mode and exploration strategy (`--strategies gsde,gaussian`: the Zoo entry
+with use_sde true or false, on both sides) the script runs one SB3 job and one Steady job per
+`--actors` count, at most `--jobs` at a time (a Steady job, learner plus actors, counts as one):
 
 * **sb3**: `SAC("MlpPolicy", env, seed=seed, **zoo).learn(budget)` in a fresh process, torch on one
   thread, then `model.save(...)`;
@@ -15,6 +17,10 @@ Modes (the Zoo entry, plus these overrides on both sides):
   HalfCheetah, the paper's value); the learner runs ``--train-mode episodic`` and the actor
   ``--sync-at-reset``: it waits at each reset until the learner has trained on the episode, as in the
   paper. SB3 trains at each episode end while its env waits, which is the same protocol.
+* ``free``: the Zoo's own train_freq / gradient_steps with free-running actors (``--control-hz 0``):
+  the learner's training credit holds the ratio (each actor at most ``max_lead_steps`` ahead of the
+  training), so 1 actor follows SB3's ``learn()`` schedule and N actors share it. The only mode with
+  more than one actor (``--actors 1,4``).
 * ``ratio``: the Zoo's own train_freq / gradient_steps (1 update per env step for both envs); the
   learner runs ``--train-mode ratio`` and the actor a fixed ``--control-hz``, by default
   ``--hz-fraction`` (0.7) of the update rate measured first by timing SB3 ``train()`` on this machine
@@ -23,12 +29,16 @@ Modes (the Zoo entry, plus these overrides on both sides):
 
 Both final models are evaluated by the same code in a fresh process: ``SAC.load(zip)`` and
 ``evaluate_policy(model, env, n_eval_episodes, deterministic=True)`` on a new env seeded
-``10_000 + seed`` (training used ``seed``). Results go to ``--out`` as they come (one JSON per job,
-``results.csv``); a rerun with the same ``--out`` skips finished jobs.
+``10_000 + seed`` (training used ``seed``). ``C_train`` is the paper's continuity cost of the training
+episodes (warm-up included, both sides): Steady's from its summary, SB3's from the actions of its
+replay buffer, episode by episode. The report gives mean +- standard error over the seeds, with the
+paper's SAC figures beside them (1e6 steps, 10 runs) where it has them. Results go to ``--out`` as they
+come (one JSON per job, ``results.csv``); a rerun with the same ``--out`` skips finished jobs.
 
     .venv/bin/python bench/learning_parity.py --env Pendulum-v1 --seeds 0,1,2 --modes ratio,episodic
-    .venv/bin/python bench/learning_parity.py --env HalfCheetahBulletEnv-v0 --budget 10000 --modes episodic
-    .venv/bin/python bench/learning_parity.py --smoke   # Pendulum-v1 episodic, 400 steps, 1 seed: SMOKE
+    .venv/bin/python bench/learning_parity.py --env HalfCheetahBulletEnv-v0 --budget 100000 \
+        --modes free --strategies gsde,gaussian --actors 1,4 --seeds 0,1,2     # the paper's table
+    .venv/bin/python bench/learning_parity.py --smoke   # Pendulum-v1 free, 2 actors, 400 steps: SMOKE
 """
 
 from __future__ import annotations
@@ -61,7 +71,20 @@ from _common import (
 from _zoo import ZOO_FILE, load_entry, make_env, sb3_kwargs
 
 SCRIPT = Path(__file__).resolve()
-MODES = ("ratio", "episodic")
+MODES = ("ratio", "episodic", "free")
+STRATEGIES = ("gsde", "gaussian")
+PAPER_SAC = {
+    # table "results-bullet" of the paper: mean +- s.e. over 10 runs of 1e6 steps (return, C_train);
+    # gsde is its gSDE-8 row, gaussian its "w/ unstructured" row
+    ("HalfCheetahBulletEnv-v0", "gsde"): ((2850, 73), (4.1, 0.2)),
+    ("HalfCheetahBulletEnv-v0", "gaussian"): ((2994, 89), (4.8, 0.2)),
+    ("AntBulletEnv-v0", "gsde"): ((3459, 52), (3.9, 0.2)),
+    ("AntBulletEnv-v0", "gaussian"): ((3394, 64), (5.1, 0.1)),
+    ("HopperBulletEnv-v0", "gsde"): ((2646, 45), (2.4, 0.1)),
+    ("HopperBulletEnv-v0", "gaussian"): ((2434, 190), (3.6, 0.1)),
+    ("Walker2DBulletEnv-v0", "gsde"): ((2341, 45), (2.5, 0.1)),
+    ("Walker2DBulletEnv-v0", "gaussian"): ((2225, 35), (3.6, 0.1)),
+}
 EVAL_SEED_OFFSET = 10_000
 
 
@@ -75,10 +98,16 @@ def mode_overrides(env_id: str, mode: str) -> dict[str, Any]:
     return {}
 
 
-def run_entry(env_id: str, mode: str, budget: int, learning_starts: int | None) -> dict[str, Any]:
-    """The Zoo entry with the mode's overrides, the budget and (if given) learning_starts applied."""
+def run_entry(
+    env_id: str, mode: str, budget: int, learning_starts: int | None, strategy: str = "gsde"
+) -> dict[str, Any]:
+    """The Zoo entry with the mode's and the strategy's overrides (use_sde true for gsde, false for
+    gaussian), the budget and (if given) learning_starts applied."""
     entry = load_entry(env_id)
     entry.update(mode_overrides(env_id, mode))
+    entry["use_sde"] = strategy == "gsde"
+    if strategy != "gsde":
+        entry.pop("sde_sample_freq", None)
     entry["n_timesteps"] = budget
     if learning_starts is not None:
         entry["learning_starts"] = learning_starts
@@ -100,8 +129,30 @@ def worker_sb3(args: argparse.Namespace) -> None:
     wall = time.perf_counter() - started
     model.save(args.model)
     print(
-        json.dumps({"wall_s": wall, "n_updates": int(model._n_updates), "num_timesteps": model.num_timesteps})
+        json.dumps(
+            {
+                "wall_s": wall,
+                "n_updates": int(model._n_updates),
+                "num_timesteps": model.num_timesteps,
+                "c_train": buffer_continuity_cost(model),
+            }
+        )
     )
+
+
+def buffer_continuity_cost(model: Any) -> float:
+    """The mean continuity cost of the training episodes in an SB3 off-policy model's replay buffer
+    (its actions are scaled to [-1, 1]; an episode ends at a done, the last one possibly open)."""
+    import numpy as np
+    from steady_shared.continuity import continuity_cost
+
+    buffer = model.replay_buffer
+    n = buffer.buffer_size if buffer.full else buffer.pos
+    actions = buffer.actions[:n, 0].reshape(n, -1)
+    ends = np.flatnonzero(buffer.dones[:n, 0]) + 1
+    low, high = -np.ones(actions.shape[1]), np.ones(actions.shape[1])
+    costs = [continuity_cost(chunk, low, high) for chunk in np.split(actions, ends) if len(chunk) > 1]
+    return float(np.mean(costs)) if costs else 0.0
 
 
 def worker_eval(args: argparse.Namespace) -> None:
@@ -154,10 +205,17 @@ class Job:
     system: str
     mode: str
     seed: int
+    strategy: str = "gsde"
+    actors: int = 1
+
+    @property
+    def label(self) -> str:
+        """sb3, steady-1, steady-4, ..."""
+        return "sb3" if self.system == "sb3" else f"steady-{self.actors}"
 
     @property
     def name(self) -> str:
-        return f"{self.system}-{self.mode}-s{self.seed}"
+        return f"{self.label}-{self.mode}-{self.strategy}-s{self.seed}"
 
 
 class Parity:
@@ -170,8 +228,8 @@ class Parity:
         self.lock = threading.Lock()
         self.control_hz: float = 0.0
 
-    def entry(self, mode: str) -> dict[str, Any]:
-        return run_entry(self.args.env, mode, self.args.budget, self.args.learning_starts)
+    def entry(self, mode: str, strategy: str = "gsde") -> dict[str, Any]:
+        return run_entry(self.args.env, mode, self.args.budget, self.args.learning_starts, strategy)
 
     def calibrate(self) -> None:
         """Pick the ratio-mode control rate: hz_fraction x SB3 train() rate under --jobs parallel load."""
@@ -261,12 +319,15 @@ class Parity:
                     for k in (
                         "env",
                         "system",
+                        "actors",
                         "mode",
+                        "strategy",
                         "seed",
                         "budget",
                         "learning_starts",
                         "eval_mean",
                         "eval_std",
+                        "c_train",
                         "wall_s",
                         "n_updates",
                         "control_hz",
@@ -283,10 +344,13 @@ class Parity:
         return result
 
     def _base(self, job: Job) -> dict[str, Any]:
-        entry = self.entry(job.mode)
+        entry = self.entry(job.mode, job.strategy)
         return {
             "env": self.args.env,
             "system": job.system,
+            "label": job.label,
+            "actors": job.actors,
+            "strategy": job.strategy,
             "mode": job.mode,
             "seed": job.seed,
             "budget": self.args.budget,
@@ -297,13 +361,13 @@ class Parity:
     def _sb3(self, job: Job, job_dir: Path) -> dict[str, Any]:
         model = job_dir / "model.zip"
         argv = ["--worker", "sb3", "--env", self.args.env, "--seed", str(job.seed), "--model", str(model)]
-        argv += ["--entry", json.dumps(self.entry(job.mode))]
+        argv += ["--entry", json.dumps(self.entry(job.mode, job.strategy))]
         trained = _worker(argv, self.args.nice, self.args.job_timeout_s)
         return {**self._base(job), **trained, "model": str(model)}
 
     def _steady(self, job: Job, job_dir: Path) -> dict[str, Any]:
         args = self.args
-        entry = self.entry(job.mode)
+        entry = self.entry(job.mode, job.strategy)
         run_id = f"parity-{job.name}-{int(time.time())}"
         run_dir = job_dir / "run"
         port = free_port()
@@ -316,12 +380,12 @@ class Parity:
                 run_id,
                 run_dir,
                 port,
-                train_mode=job.mode,
+                train_mode="episodic" if job.mode == "episodic" else "ratio",
                 hyperparams=ZOO_FILE,
                 env_id=args.env,
                 params=overrides,
                 seed=job.seed,
-                extra=["--checkpoint-every-steps", str(10**9)],
+                extra=["--checkpoint-every-steps", str(10**9), "--final-eval-episodes", "0"],
             ),
             job_dir / "logs",
             nice=args.nice,
@@ -332,36 +396,40 @@ class Parity:
         control_hz = 0.0
         if job.mode == "episodic":
             actor_extra += ["--sync-at-reset", "--sync-timeout-s", "900"]
-        else:
+        elif job.mode == "ratio":
             control_hz = self.control_hz
-        actor_summary = job_dir / "actor.json"
-        actor = spawn(
-            "actor",
-            actor_argv(
-                run_id,
-                "actor-0",
-                args.env,
-                port,
-                seed=job.seed,
-                control_hz=control_hz,
-                summary_file=actor_summary,
-                extra=actor_extra,
-            ),
-            job_dir / "logs",
-            nice=args.nice,
-        )
+        actors = [
+            spawn(
+                f"actor-{i}",
+                actor_argv(
+                    run_id,
+                    f"actor-{i}",
+                    args.env,
+                    port,
+                    seed=job.seed * 100 + i,
+                    control_hz=control_hz,
+                    summary_file=job_dir / f"actor-{i}.json",
+                    extra=actor_extra,
+                ),
+                job_dir / "logs",
+                nice=args.nice,
+            )
+            for i in range(job.actors)
+        ]
         try:
             rc = learner.wait(args.job_timeout_s)
             learner_done = time.perf_counter()
-            actor_rc = actor.wait(120)
+            actor_rcs = [actor.wait(120) for actor in actors]
         finally:
-            actor.stop(30)
+            for actor in actors:
+                actor.stop(30)
             learner.stop(60)
             watcher.close()
         if rc != 0 or not (run_dir / "summary.json").exists():
             raise RuntimeError(f"{job.name}: learner exited {rc}:\n{learner.tail()}")
         summary = read_json(run_dir / "summary.json")
-        actor_info = read_json(actor_summary) if actor_summary.exists() else {}
+        actor_files = [job_dir / f"actor-{i}.json" for i in range(job.actors)]
+        actor_info = [read_json(path) for path in actor_files if path.exists()]
         owed = [(t, s.num_timesteps, s.metrics.get("learner/owed_updates", 0.0)) for t, s in watcher.status]
         at_budget = next(((t, o) for t, n, o in owed if n >= args.budget), None)
         return {
@@ -376,62 +444,79 @@ class Parity:
             "owed_max": max((o for _, _, o in owed), default=None),
             "owed_trace": [(round(t - started, 2), n, o) for t, n, o in owed],
             "learner_counters": summary["counters"],
-            "actor_rc": actor_rc,
-            "actor": actor_info,
+            "c_train": summary["smoothness"]["train"].get("continuity_cost"),
+            "updates_per_step": summary["metrics"].get("train/updates_per_step"),
+            "scheduled_updates_per_step": summary["metrics"].get("train/scheduled_updates_per_step"),
+            "actor_wait_s": summary["metrics"].get("lead/actor_wait_s"),
+            "actor_rcs": actor_rcs,
+            "actors_info": actor_info,
         }
 
 
 def _stats(values: list[float]) -> tuple[float, float]:
-    return statistics.fmean(values), statistics.pstdev(values) if len(values) > 1 else 0.0
+    """Mean and standard error of the mean (0 for one value)."""
+    if len(values) < 2:
+        return statistics.fmean(values), 0.0
+    return statistics.fmean(values), statistics.stdev(values) / len(values) ** 0.5
+
+
+def _cell(values: list[float], digits: int) -> str:
+    mean, se = _stats(values)
+    return f"{mean:.{digits}f} +- {se:.{digits}f}"
 
 
 def report(results: list[dict[str, Any]], env_id: str) -> dict[str, Any]:
-    """Print the per-mode table and verdict; return it as a mapping."""
+    """Print one table per mode and strategy (each system's deterministic return and C_train, mean
+    +- s.e. over seeds, wall time, and where Steady's mean lies against SB3's per-seed range); return
+    it as a mapping."""
     table: dict[str, Any] = {}
-    for mode in sorted({r["mode"] for r in results}):
+    for mode, strategy in sorted({(r["mode"], r.get("strategy", "gsde")) for r in results}):
+        group = [r for r in results if r["mode"] == mode and r.get("strategy", "gsde") == strategy]
+        labels = sorted({r.get("label", r["system"]) for r in group}, key=lambda x: (x != "sb3", x))
         rows = {
-            s: sorted((r for r in results if r["mode"] == mode and r["system"] == s), key=lambda r: r["seed"])
-            for s in ("sb3", "steady")
+            label: sorted((r for r in group if r.get("label", r["system"]) == label), key=lambda r: r["seed"])
+            for label in labels
         }
-        if not rows["sb3"] or not rows["steady"]:
-            continue
-        sb3 = [r["eval_mean"] for r in rows["sb3"]]
-        steady = [r["eval_mean"] for r in rows["steady"]]
-        sb3_mean, sb3_std = _stats(sb3)
-        st_mean, st_std = _stats(steady)
-        lo, hi = min(sb3), max(sb3)
-        outside = 0.0 if lo <= st_mean <= hi else (lo - st_mean if st_mean < lo else st_mean - hi)
-        entry = {
-            "sb3_per_seed": dict(zip([r["seed"] for r in rows["sb3"]], sb3, strict=True)),
-            "steady_per_seed": dict(zip([r["seed"] for r in rows["steady"]], steady, strict=True)),
-            "sb3_mean": sb3_mean,
-            "sb3_std": sb3_std,
-            "steady_mean": st_mean,
-            "steady_std": st_std,
-            "steady_mean_within_sb3_range": outside == 0.0,
-            "steady_mean_outside_sb3_range_by": outside,
-            "difference_in_sb3_stds": (st_mean - sb3_mean) / sb3_std if sb3_std > 0 else None,
-            "steady_control_hz": [r.get("control_hz") for r in rows["steady"]],
-            "steady_owed_at_budget": [r.get("owed_at_budget") for r in rows["steady"]],
-            "steady_owed_max": [r.get("owed_max") for r in rows["steady"]],
-            "steady_sync_timeouts": [r.get("actor", {}).get("sync_timeouts") for r in rows["steady"]],
-            "sb3_wall_s": [r["wall_s"] for r in rows["sb3"]],
-            "steady_wall_s": [r["wall_s"] for r in rows["steady"]],
-        }
-        table[mode] = entry
-        print(f"\n{env_id} {mode}: deterministic eval return (mean of episodes per seed)")
-        print(f"  SB3    {sb3_mean:9.1f} +- {sb3_std:6.1f}   per seed {', '.join(f'{v:.1f}' for v in sb3)}")
-        print(f"  Steady {st_mean:9.1f} +- {st_std:6.1f}   per seed {', '.join(f'{v:.1f}' for v in steady)}")
-        verdict = "inside" if outside == 0.0 else f"outside by {outside:.1f}"
-        print(f"  Steady mean is {verdict} SB3's per-seed range [{lo:.1f}, {hi:.1f}]", end="")
-        if entry["difference_in_sb3_stds"] is not None:
-            print(f"; difference {entry['difference_in_sb3_stds']:+.2f} SB3 stds", end="")
-        print()
-        if mode == "ratio":
+        sb3 = [r["eval_mean"] for r in rows.get("sb3", [])]
+        entry: dict[str, Any] = {}
+        print(f"\n{env_id} {mode} {strategy}: deterministic eval return and C_train, mean +- s.e. over seeds")
+        for label, items in rows.items():
+            returns = [r["eval_mean"] for r in items]
+            costs = [r["c_train"] for r in items if r.get("c_train") is not None]
+            walls = [r["wall_s"] for r in items]
+            lo, hi = (min(sb3), max(sb3)) if sb3 else (None, None)
+            mean = statistics.fmean(returns)
+            inside = None if lo is None or label == "sb3" else lo <= mean <= hi
+            entry[label] = {
+                "per_seed": dict(zip([r["seed"] for r in items], returns, strict=True)),
+                "return": _stats(returns),
+                "c_train": _stats(costs) if costs else None,
+                "wall_s": walls,
+                "inside_sb3_seed_range": inside,
+                "updates_per_step": [r.get("updates_per_step") for r in items],
+                "actor_wait_s": [r.get("actor_wait_s") for r in items],
+                "owed_at_budget": [r.get("owed_at_budget") for r in items],
+            }
             print(
-                f"  Steady control rate {entry['steady_control_hz']} Hz, owed updates when the budget "
-                f"arrived {entry['steady_owed_at_budget']}, max owed {entry['steady_owed_max']}"
+                f"  {label:<10} return {_cell(returns, 1):>18}   C_train "
+                f"{_cell(costs, 2) if costs else 'n/a':>14}   wall {statistics.fmean(walls):6.0f} s   "
+                f"per seed {', '.join(f'{v:.1f}' for v in returns)}"
+                + ("" if inside is None else f"   {'inside' if inside else 'OUTSIDE'} SB3's seed range")
             )
+        paper = PAPER_SAC.get((env_id, strategy))
+        if paper is not None:
+            (ret, ret_se), (cost, cost_se) = paper
+            entry["paper"] = {
+                "return": [ret, ret_se],
+                "c_train": [cost, cost_se],
+                "budget": 10**6,
+                "runs": 10,
+            }
+            print(
+                f"  {'paper':<10} return {ret:>9} +- {ret_se:<6}   C_train {cost:>6} +- {cost_se:<5} "
+                "(1e6 steps, 10 runs)"
+            )
+        table[f"{mode}/{strategy}"] = entry
     return table
 
 
@@ -440,7 +525,9 @@ def main(argv: list[str] | None = None) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--env", default="Pendulum-v1", help="an entry of bench/configs/zoo_sac.yml")
-    parser.add_argument("--modes", default="ratio,episodic", help="comma-separated: ratio, episodic")
+    parser.add_argument("--modes", default="ratio,episodic", help="comma-separated: ratio, episodic, free")
+    parser.add_argument("--strategies", default="gsde", help="comma-separated: gsde, gaussian")
+    parser.add_argument("--actors", default="1", help="free mode: comma-separated Steady actor counts")
     parser.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds")
     parser.add_argument("--budget", type=int, default=None, help="env steps (default: the Zoo n_timesteps)")
     parser.add_argument(
@@ -472,11 +559,12 @@ def main(argv: list[str] | None = None) -> None:
         smoke.banner("learning_parity")
         args.env, args.modes, args.seeds, args.budget, args.learning_starts = (
             "Pendulum-v1",
-            "episodic",
+            "free",
             "0",
             400,
             100,
         )
+        args.strategies, args.actors = "gsde,gaussian", "2"
         args.eval_episodes, args.job_timeout_s = 1, 300.0
         args.out = args.out or smoke.out("parity")
     zoo = load_entry(args.env)
@@ -489,6 +577,12 @@ def main(argv: list[str] | None = None) -> None:
     if not set(modes) <= set(MODES):
         parser.error(f"--modes must be from {', '.join(MODES)}")
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    strategies = [x.strip() for x in args.strategies.split(",") if x.strip()]
+    if not set(strategies) <= set(STRATEGIES):
+        parser.error(f"--strategies must be from {', '.join(STRATEGIES)}")
+    counts = sorted({int(n) for n in args.actors.split(",") if n.strip()})
+    if not counts or min(counts) < 1:
+        parser.error("--actors must list counts >= 1")
     args.out = args.out or RESULTS / f"parity-{args.env}"
     parity = Parity(args)
     print(f"machine: {machine_line()}", flush=True)
@@ -500,7 +594,16 @@ def main(argv: list[str] | None = None) -> None:
     )
     if "ratio" in modes:
         parity.calibrate()
-    jobs = [Job(system, mode, seed) for seed in seeds for mode in modes for system in ("steady", "sb3")]
+    jobs = [
+        job
+        for seed in seeds
+        for mode in modes
+        for strategy in strategies
+        for job in [
+            Job("sb3", mode, seed, strategy),
+            *(Job("steady", mode, seed, strategy, n) for n in (counts if mode == "free" else [1])),
+        ]
+    ]
     started = time.perf_counter()
     results: list[dict[str, Any]] = []
     with ThreadPoolExecutor(args.jobs) as pool:
@@ -516,7 +619,9 @@ def main(argv: list[str] | None = None) -> None:
         smoke.figures(
             "learning_parity",
             {
-                r["system"]: {k: r.get(k) for k in ("eval_mean", "n_updates", "wall_s", "num_timesteps")}
+                f"{r['label']}-{r['mode']}-{r['strategy']}": {
+                    k: r.get(k) for k in ("eval_mean", "c_train", "n_updates", "wall_s", "num_timesteps")
+                }
                 for r in results
             },
         )

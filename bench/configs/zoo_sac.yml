@@ -24,3 +24,34 @@ HalfCheetahBulletEnv-v0:
   learning_starts: 10000
   use_sde: true
   policy_kwargs: "dict(log_std_init=-3, net_arch=[400, 300])"
+
+# rl-baselines3-zoo's own entries (hyperparams/sac.yml of the rl_zoo3 wheel), as written there
+HopperBulletEnv-v0:
+  n_timesteps: 1000000
+  policy: MlpPolicy
+  learning_rate: lin_7.3e-4
+  buffer_size: 300000
+  batch_size: 256
+  ent_coef: auto
+  gamma: 0.98
+  tau: 0.02
+  train_freq: 8
+  gradient_steps: 8
+  learning_starts: 10000
+  use_sde: true
+  policy_kwargs: "dict(log_std_init=-3, net_arch=[400, 300], use_expln=True)"
+
+Walker2DBulletEnv-v0:
+  n_timesteps: 1000000
+  policy: MlpPolicy
+  learning_rate: lin_7.3e-4
+  buffer_size: 300000
+  batch_size: 256
+  ent_coef: auto
+  gamma: 0.98
+  tau: 0.02
+  train_freq: 8
+  gradient_steps: 8
+  learning_starts: 10000
+  use_sde: true
+  policy_kwargs: "dict(log_std_init=-3, net_arch=[400, 300], use_expln=True)"
