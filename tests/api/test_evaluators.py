@@ -161,3 +161,30 @@ def test_evaluation_points_and_the_run_step_leave_the_evaluator_out(
     assert get(admin, f"{path}/evaluations", offset=1)["items"] == [running]
     series = get(admin, f"{path}/metrics", names="eval/return")["series"]["eval/return"]
     assert [step for step, _ in series] == [400.0, 400.0, 400.0, 800.0]  # the dashboard's eval curve
+
+
+def test_the_final_evaluation_point_counts_its_own_number_of_episodes(
+    api: ApiServer, admin: httpx.Client
+) -> None:
+    run_id = make_run(
+        admin,
+        name="final-eval",
+        workers=1,
+        total_timesteps=1000,
+        eval={"every_steps": 400, "episodes": 2, "final_episodes": 3},
+    )["id"]
+    admin.post(f"/api/v1/runs/{run_id}/start").raise_for_status()
+    trainer = register(admin, run_id, actor_id="arm").json()["actor_id"]
+    peer = ZenohPeer(api, run_id)
+    try:
+        time.sleep(0.3)
+        for point, value in ((400, -500.0), (400, -300.0), (1000, -100.0), (1000, -200.0), (1000, -300.0)):
+            peer.episode(trainer, deterministic=True, eval_at_step=point, episode_return=value)
+        path = f"/api/v1/runs/{run_id}"
+        wait_until(lambda: get(admin, f"{path}/episodes")["total"] == 5, 10, "five episodes")
+    finally:
+        peer.close()
+    points = {p["num_timesteps"]: p for p in get(admin, f"{path}/evaluations")["items"]}
+    assert (points[400]["episodes"], points[400]["complete"]) == (2, True)
+    assert (points[1000]["episodes"], points[1000]["complete"]) == (3, True)  # the final: 3, not 2
+    assert points[1000]["mean_return"] == pytest.approx(-200.0)

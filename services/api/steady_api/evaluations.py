@@ -1,18 +1,21 @@
 """A run's evaluation points, computed by the database from its deterministic episode reports.
 
-An evaluation point is a multiple of the run's `eval.every_steps`; its episodes are the deterministic
-reports tagged with it (`eval_at_step`), from one or several evaluation actors. As the learner does
-(`evaluations.csv`, `summary.json`'s `evaluations`), a point counts its first `eval.episodes` reports
-by arrival and is complete once it has that many; the api also lists points still in progress.
+An evaluation point is a multiple of the run's `eval.every_steps`, or the final evaluation's point
+(the final weights' step count); its episodes are the deterministic reports tagged with it
+(`eval_at_step`), from one or several actors. As the learner does (`evaluations.csv`, `summary.json`'s
+`evaluations`), a point counts its first `eval.episodes` reports by arrival (the final one its first
+`eval.final_episodes`: a point that is no multiple of `every_steps`, or the run's budget) and is
+complete once it has that many; the api also lists points still in progress.
 `std_return` is the population standard deviation (numpy's default, as the learner writes it).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import case, func, literal, or_, select
 from sqlalchemy.orm import Session
 
 from steady_api import models
@@ -20,8 +23,33 @@ from steady_api import models
 Episode = models.Episode
 
 
+@dataclass(frozen=True)
+class Protocol:
+    """A run's evaluation protocol, as its spec says (`eval` and the budget)."""
+
+    every_steps: int
+    episodes: int
+    final_episodes: int
+    budget: int
+
+    def episodes_at(self, step: int) -> int:
+        """The episodes evaluation point `step` counts: `final_episodes` for the final evaluation's
+        point (no multiple of `every_steps`, or the budget itself), `episodes` for the others."""
+        final = step == self.budget or not self.every_steps or step % self.every_steps != 0
+        return self.final_episodes if final and self.final_episodes else self.episodes
+
+    def sql_episodes_at(self, step: Any) -> Any:
+        """`episodes_at` as an SQL expression of the column `step`."""
+        if not self.final_episodes:
+            return literal(self.episodes)
+        if not self.every_steps:
+            return literal(self.final_episodes)
+        final = or_(step == self.budget, step % self.every_steps != 0)
+        return case((final, self.final_episodes), else_=self.episodes)
+
+
 def evaluation_points(
-    db: Session, run_id: str, episodes_per_point: int, *, limit: int, offset: int
+    db: Session, run_id: str, protocol: Protocol, *, limit: int, offset: int
 ) -> tuple[list[dict[str, Any]], int]:
     """(points in step order, from `offset`, at most `limit`; how many points the run has)."""
     numbered = (
@@ -35,7 +63,7 @@ def evaluation_points(
         .where(Episode.run_id == run_id, Episode.deterministic.is_(True), Episode.eval_at_step > 0)
         .subquery()
     )
-    firsts = select(numbered).where(numbered.c.n <= episodes_per_point).subquery()
+    firsts = select(numbered).where(numbered.c.n <= protocol.sql_episodes_at(numbered.c.step)).subquery()
     total = db.scalar(select(func.count(func.distinct(firsts.c.step)))) or 0
     rows = db.execute(
         select(
@@ -57,7 +85,7 @@ def evaluation_points(
             {
                 "num_timesteps": int(step),
                 "episodes": int(count),
-                "complete": int(count) >= episodes_per_point,
+                "complete": int(count) >= protocol.episodes_at(int(step)),
                 "mean_return": float(mean),
                 "std_return": math.sqrt(max(0.0, float(mean_square) - float(mean) ** 2)),
                 "mean_continuity_cost": float(cost),

@@ -26,9 +26,12 @@
     ],
   };
   const METRIC_NAMES = Object.values(CHARTS).flat().map((c) => c.name);
-  // A PPO/A2C learner's round counters and the metrics of its last update (each shown when reported,
-  // as a counter or else as a metric).
+  // The update-to-data ratio against the schedule's, the actors' lead and wait (SAC), the training
+  // episodes cut short, a PPO/A2C learner's round counters and the metrics of its last update (each
+  // shown when reported, as a counter or else as a metric).
   const UPDATE_NAMES = [
+    "train/updates_per_step", "train/scheduled_updates_per_step", "learner/owed_updates",
+    "lead/max_lead_steps", "lead/max_steps", "lead/actor_wait_s", "rollout/cut_episodes",
     "rollout/rounds", "rollout/stragglers", "rollout/stale", "rollout/incomplete", "rollout/oversized",
     "rollout/surplus", "rollout/refused",
     "rollout/last_round_workers", "rollout/last_round_stragglers", "rollout/last_round_wait_s",

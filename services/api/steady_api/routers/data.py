@@ -9,7 +9,7 @@ from sqlalchemy import func, select
 
 from steady_api import models, series
 from steady_api.deps import DbDep, RunId, StaffDep, readable_run
-from steady_api.evaluations import evaluation_points
+from steady_api.evaluations import Protocol, evaluation_points
 from steady_api.schemas import EpisodeOut, EvaluationOut, Page, Series, responses
 from steady_api.spec import NO_NUL, RunSpec
 
@@ -85,10 +85,17 @@ def run_evaluations(
     offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
 ) -> Page[EvaluationOut]:
     """The run's evaluation points in step order, from its evaluation actors' deterministic episodes
-    (as the learner's evaluations.csv: each point's first eval.episodes; in-progress points too)."""
+    (as the learner's evaluations.csv: each point's first eval.episodes, the final evaluation's first
+    eval.final_episodes; in-progress points too)."""
     run = readable_run(principal, db, run_id, robot_allowed=False)
-    per_point = RunSpec.from_stored(run.spec).eval.episodes
-    points, total = evaluation_points(db, run_id, per_point, limit=limit, offset=offset)
+    spec = RunSpec.from_stored(run.spec)
+    protocol = Protocol(
+        every_steps=spec.eval.every_steps,
+        episodes=spec.eval.episodes,
+        final_episodes=spec.eval.final_episodes,
+        budget=spec.total_timesteps,
+    )
+    points, total = evaluation_points(db, run_id, protocol, limit=limit, offset=offset)
     return Page[EvaluationOut](
         items=[EvaluationOut(**p) for p in points], total=total, limit=limit, offset=offset
     )
