@@ -188,3 +188,28 @@ def test_the_final_evaluation_point_counts_its_own_number_of_episodes(
     assert (points[400]["episodes"], points[400]["complete"]) == (2, True)
     assert (points[1000]["episodes"], points[1000]["complete"]) == (3, True)  # the final: 3, not 2
     assert points[1000]["mean_return"] == pytest.approx(-200.0)
+
+
+def test_episodes_cut_short_are_stored_but_kept_out_of_curves_and_evaluations(
+    api: ApiServer, admin: httpx.Client
+) -> None:
+    run_id = make_run(admin, name="cut", workers=1, eval={"every_steps": 400, "episodes": 1})["id"]
+    admin.post(f"/api/v1/runs/{run_id}/start").raise_for_status()
+    trainer = register(admin, run_id, actor_id="arm").json()["actor_id"]
+    peer = ZenohPeer(api, run_id)
+    try:
+        time.sleep(0.3)
+        peer.episode(trainer, episode_return=-100.0, steps_total=200)
+        peer.episode(trainer, episode_return=-5.0, steps_total=230, cut=True)  # the stop cut it
+        peer.episode(trainer, deterministic=True, eval_at_step=400, episode_return=-1.0, cut=True)
+        peer.episode(trainer, deterministic=True, eval_at_step=400, episode_return=-50.0)
+        path = f"/api/v1/runs/{run_id}"
+        wait_until(lambda: get(admin, f"{path}/episodes")["total"] == 4, 10, "four episodes")
+    finally:
+        peer.close()
+    stored = get(admin, f"{path}/episodes")["items"]
+    assert sorted(bool(e["cut"]) for e in stored) == [False, False, True, True]
+    series = get(admin, f"{path}/metrics", names="episode/return")["series"]["episode/return"]
+    assert [value for _, value in series] == [-100.0]
+    (point,) = get(admin, f"{path}/evaluations")["items"]
+    assert (point["episodes"], point["mean_return"]) == (1, -50.0)

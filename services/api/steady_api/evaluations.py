@@ -60,7 +60,12 @@ def evaluation_points(
             Episode.mean_abs_action_diff.label("diff"),
             func.row_number().over(partition_by=Episode.eval_at_step, order_by=Episode.id).label("n"),
         )
-        .where(Episode.run_id == run_id, Episode.deterministic.is_(True), Episode.eval_at_step > 0)
+        .where(
+            Episode.run_id == run_id,
+            Episode.deterministic.is_(True),
+            Episode.eval_at_step > 0,
+            or_(Episode.cut.is_(None), Episode.cut.is_(False)),
+        )
         .subquery()
     )
     firsts = select(numbered).where(numbered.c.n <= protocol.sql_episodes_at(numbered.c.step)).subquery()

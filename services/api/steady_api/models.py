@@ -165,6 +165,8 @@ class Episode(Base):
     noise_resamples: Mapped[int | None] = mapped_column(BigInteger)
     weights_timesteps: Mapped[int | None] = mapped_column(BigInteger)
     eval_at_step: Mapped[int | None] = mapped_column(BigInteger)
+    cut: Mapped[bool | None] = mapped_column(Boolean)
+    """The env did not end the episode (a stop, pause, estop...): kept out of the curves and evaluations."""
     received_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 

@@ -60,6 +60,7 @@ EPISODE_EXTRAS = (
     "noise_resamples",
     "weights_timesteps",
     "eval_at_step",
+    "cut",
 )
 
 
@@ -314,6 +315,7 @@ class Recorder:
             "continuity_cost": report.continuity_cost,
             "deterministic": report.deterministic,
             "policy_version": report.policy_version,
+            "cut": report.cut,
         }
         return ("episode", item.run_id, data)
 

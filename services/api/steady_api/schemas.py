@@ -251,6 +251,11 @@ class EpisodeOut(BaseModel):
     noise_resamples: int | None
     weights_timesteps: int | None
     eval_at_step: int | None
+    cut: bool | None = Field(
+        default=None,
+        description="True: a stop, pause, estop or the step limit ended the episode, not the env "
+        "(kept out of the curves and evaluations); null from an actor older than protocol version 5.",
+    )
     received_at: datetime
 
 

@@ -23,13 +23,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from sqlalchemy import ColumnElement, Select, and_, distinct, func, select
+from sqlalchemy import ColumnElement, Select, and_, distinct, func, or_, select
 from sqlalchemy.orm import Session
 
 from steady_api import models
 
 Episode = models.Episode
 _EVAL_STEP = func.coalesce(func.nullif(Episode.eval_at_step, 0), Episode.run_step)
+COMPLETE = or_(Episode.cut.is_(None), Episode.cut.is_(False))
+"""Episodes the env ended (a report of protocol version 4 or older has no `cut`: counted complete)."""
 
 EPISODE_SERIES: dict[str, tuple[Any, bool]] = {
     "episode/return": (Episode.episode_return, False),
@@ -54,7 +56,12 @@ def _source(db: Session, run_id: str, name: str) -> tuple[Any, Any, ColumnElemen
     if name in EPISODE_SERIES:
         column, deterministic = EPISODE_SERIES[name]
         step = _EVAL_STEP if deterministic else Episode.run_step
-        where = and_(Episode.run_id == run_id, Episode.deterministic.is_(deterministic), column.is_not(None))
+        where = and_(
+            Episode.run_id == run_id,
+            Episode.deterministic.is_(deterministic),
+            column.is_not(None),
+            COMPLETE,
+        )
         return step, column, where
     point = models.MetricPoint
     return point.step, point.value, and_(point.run_id == run_id, point.name == name)
