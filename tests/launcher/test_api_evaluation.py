@@ -147,6 +147,7 @@ def test_an_api_run_evaluates_and_the_api_records_it(tmp_path: Path, algorithm: 
     assert run["state"] == "finished" and run["spec"]["eval"] == {
         "every_steps": int(RUNS[algorithm][RUNS[algorithm].index("--eval-every-steps") + 1]),
         "episodes": 1,
+        "final_episodes": 10,
     }
     assert [(p["num_timesteps"], p["episodes"]) for p in points] == [
         (p["num_timesteps"], p["episodes"]) for p in learner_points

@@ -3,9 +3,10 @@
 An evaluation point is a multiple of the run's `eval.every_steps`, or the final evaluation's point
 (the final weights' step count); its episodes are the deterministic reports tagged with it
 (`eval_at_step`), from one or several actors. As the learner does (`evaluations.csv`, `summary.json`'s
-`evaluations`), a point counts its first `eval.episodes` reports by arrival (the final one its first
-`eval.final_episodes`: a point that is no multiple of `every_steps`, or the run's budget) and is
-complete once it has that many; the api also lists points still in progress.
+`evaluations`), a point counts its first `eval.episodes` reports by arrival (the final evaluation's
+point, one that is no multiple of `every_steps`, its first `eval.final_episodes`; when the final step
+is a multiple, the evaluation actors' point there is the final evaluation) and is complete once it has
+that many; the api also lists points still in progress.
 `std_return` is the population standard deviation (numpy's default, as the learner writes it).
 """
 
@@ -25,17 +26,16 @@ Episode = models.Episode
 
 @dataclass(frozen=True)
 class Protocol:
-    """A run's evaluation protocol, as its spec says (`eval` and the budget)."""
+    """A run's evaluation protocol, as its spec's `eval` says."""
 
     every_steps: int
     episodes: int
     final_episodes: int
-    budget: int
 
     def episodes_at(self, step: int) -> int:
         """The episodes evaluation point `step` counts: `final_episodes` for the final evaluation's
-        point (no multiple of `every_steps`, or the budget itself), `episodes` for the others."""
-        final = step == self.budget or not self.every_steps or step % self.every_steps != 0
+        point (no multiple of `every_steps`), `episodes` for the others."""
+        final = not self.every_steps or step % self.every_steps != 0
         return self.final_episodes if final and self.final_episodes else self.episodes
 
     def sql_episodes_at(self, step: Any) -> Any:
@@ -44,8 +44,7 @@ class Protocol:
             return literal(self.episodes)
         if not self.every_steps:
             return literal(self.final_episodes)
-        final = or_(step == self.budget, step % self.every_steps != 0)
-        return case((final, self.final_episodes), else_=self.episodes)
+        return case((step % self.every_steps != 0, self.final_episodes), else_=self.episodes)
 
 
 def evaluation_points(

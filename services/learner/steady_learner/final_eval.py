@@ -3,7 +3,9 @@ run by the actors once the budget is trained on.
 
 When the run is done (budget, or a stop command; never after an estop), the learner picks the
 evaluators among the actors alive that speak protocol version 5: the evaluation actors if there are
-any, else the training actors, and splits the episodes between them. Each gets an `evaluate` command
+any, else the training actors, and splits the episodes between them. When the final step is a point
+of the run's periodic evaluation and an evaluation actor is alive, that point's evaluation (its
+`eval_episodes`) is the final one instead. Each gets an `evaluate` command
 at once (so it stops collecting while the learner pays the gradient steps it still owes), repeated
 every second, and, once the final weights are published, with their version: the actor installs them
 and reports its episodes with `eval_at_step` = their step count. The evaluation is complete when all
@@ -64,6 +66,13 @@ class FinalEvaluation:
             self.episodes,
             ", ".join(f"{a} ({n})" for a, n in self.evaluators.items()),
         )
+
+    def periodic(self, point: int, now: float) -> None:
+        """The run's last periodic evaluation point is its final step (an evaluation actor scores it
+        with the final weights): that evaluation is the final one, and no evaluate command goes out."""
+        if not self.planned:
+            self._planned_at, self.point = now, point
+            log.info("final evaluation: the evaluation actors' point at %d steps", point)
 
     def final_weights(self, version: int, num_timesteps: int) -> None:
         """The final weights are published: the evaluators may start."""

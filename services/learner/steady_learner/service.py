@@ -510,16 +510,23 @@ class Learner:
         if final is not None:
             if self.control.estopped:
                 return False
+            steps, every = self.algorithm.num_timesteps, self.settings.eval_every_steps
             if not final.planned:
-                capable = [
-                    [a for a in self.ingest.actor_ids(role=role, protocol=CREDIT_VERSION) if a in alive]
-                    for role in ("eval", "train")
-                ]
-                final.plan(capable[0], capable[1], now)
-            if final.evaluators and final.point is None and self._final_published:
-                final.final_weights(self.state.weights_version, self.algorithm.num_timesteps)
-                self.stats.records.expect(self.algorithm.num_timesteps, final.episodes)
-            return final.pending(now, self.stats.records.completed, alive)
+                eval_alive = [a for a in self.ingest.actor_ids(role="eval") if a in alive]
+                if every and steps % every == 0 and eval_alive:
+                    final.periodic(steps, now)  # the evaluation actors' own point is the final one
+                else:
+                    capable = [
+                        [a for a in self.ingest.actor_ids(role=role, protocol=CREDIT_VERSION) if a in alive]
+                        for role in ("eval", "train")
+                    ]
+                    final.plan(capable[0], capable[1], now)
+            if final.weights_version < 0 and self._final_published:
+                final.final_weights(self.state.weights_version, steps)
+                if final.evaluators:
+                    self.stats.records.expect(steps, final.episodes)
+            if final.evaluators:
+                return final.pending(now, self.stats.records.completed, alive)
         evaluators = any(a in alive for a in self.ingest.actor_ids(role="eval"))
         completed = set(self.stats.records.completed)
         return self.control.final_eval_pending(now, self.state.num_timesteps, completed, evaluators)
@@ -528,7 +535,7 @@ class Learner:
         """Stop every actor (repeated every second); while the final evaluation runs, only the
         training actors."""
         final = self.final_eval
-        if final is not None and evaluating:  # every actor but the final evaluation's stops
+        if final is not None and final.evaluators and evaluating:  # all but the final evaluation's stop
             everyone = self.ingest.actor_ids(role="train") + self.ingest.actor_ids(role="eval")
             train = [a for a in everyone if a not in final.evaluators]
             for command in final.commands(now):

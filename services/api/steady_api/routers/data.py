@@ -93,7 +93,6 @@ def run_evaluations(
         every_steps=spec.eval.every_steps,
         episodes=spec.eval.episodes,
         final_episodes=spec.eval.final_episodes,
-        budget=spec.total_timesteps,
     )
     points, total = evaluation_points(db, run_id, protocol, limit=limit, offset=offset)
     return Page[EvaluationOut](
