@@ -5,13 +5,15 @@ mid-episode; training returns are over complete episodes; every run ends with a 
 from __future__ import annotations
 
 import csv
+import signal
+import time
 from pathlib import Path
 
 import gymnasium as gym
 import pytest
 from stable_baselines3 import SAC
 
-from .conftest import Processes, read_json, wait_exit
+from .conftest import Processes, read_json, wait_exit, wait_until
 
 BUDGET = 600
 LEARNING_STARTS = 100  # conftest.TINY
@@ -122,3 +124,26 @@ def test_sync_at_reset_waits_only_between_episodes(processes: Processes, tmp_pat
     assert stat["lead_wait_s"] > 0
     rows = [r for r in episodes_rows(run_dir) if r["deterministic"] == "0" and r["cut"] == "0"]
     assert rows and all(int(r["length"]) == 200 for r in rows)
+
+
+def test_a_waiting_actor_gets_its_credit_from_a_restarted_learner(
+    processes: Processes, tmp_path: Path
+) -> None:
+    """The actor waits with everything it sent acknowledged when the learner dies: the restarted
+    learner grants what it restored (its checkpoint and write-ahead log), so the actor goes on."""
+    run_dir = tmp_path / "run"
+    args = ["-p", "n_timesteps=800", "--updates-per-step", "4", "--checkpoint-every-steps", "100"]
+    first = processes.learner(run_dir, *args, "--final-eval-episodes", "0", name="learner-1")
+    actor = processes.actor("a0")  # free-running: it waits for the slower learner
+    state_file = run_dir / "checkpoint" / "state.json"
+    wait_until(lambda: state_file.exists() and read_json(state_file)["num_timesteps"] >= 300, 90, "300 steps")
+    first.process.send_signal(signal.SIGKILL)
+    first.process.wait(timeout=10)
+    time.sleep(2.0)  # the actor is waiting for credit, all it sent acknowledged
+    second = processes.learner(run_dir, *args, "--final-eval-episodes", "0", name="learner-2")
+    assert wait_exit(second, 180) == 0
+    assert wait_exit(actor, 30) == 0
+    summary = read_json(run_dir / "summary.json")
+    assert summary["num_timesteps"] == 800 and summary["counters"].get("transport/lost", 0) == 0
+    stat = read_json(tmp_path / "a0.json")
+    assert stat["max_lead_seen"] <= LEAD and stat["lead_wait_s"] > 2.0

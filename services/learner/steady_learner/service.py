@@ -179,6 +179,9 @@ class Learner:
             stop=self._stop,
             spill=self.handover.spill,
         )
+        self.inbox.seed_marks(
+            {a: (int(s["incarnation"]), int(s["next_seq"])) for a, s in self.ingest.sequence_state().items()}
+        )
         hello = session.declare_queryable(keys.hello(), self.inbox.query_handler("hello"))
         latest = session.declare_queryable(keys.weights_latest(), self.inbox.query_handler("weights"))
         alive = session.liveliness().declare_subscriber(

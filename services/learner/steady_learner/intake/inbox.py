@@ -169,6 +169,12 @@ class Inbox:
                 self._marks.update(marks)
         return busy
 
+    def seed_marks(self, marks: dict[str, tuple[int, int]]) -> None:
+        """Start from the marks of what a restarted learner restored (its checkpoint and write-ahead
+        log, all handed over already): an actor waiting for credit then gets it without sending again."""
+        with self._marks_lock:
+            self._marks.update(marks)
+
     def handed_marks(self) -> dict[str, tuple[int, int]]:
         """Per actor id, (incarnation, next_seq): every batch of that incarnation below next_seq is
         settled (stored and handed to the main thread, or refused and counted). Read by the main
