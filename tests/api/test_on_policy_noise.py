@@ -102,7 +102,9 @@ def api(shared_api: ApiServer) -> ApiServer:
 
 @pytest.fixture
 def ppo_run(admin: httpx.Client, api: ApiServer) -> Iterator[tuple[str, ZenohPeer]]:
-    run_id = make_run(admin, name="ppo-noise", algorithm="ppo", workers=2, seed=11, hyperparams={})["id"]
+    run_id = make_run(
+        admin, name="ppo-noise", algorithm="ppo", workers=2, seed=11, hyperparams={"use_sde": True}
+    )["id"]
     admin.post(f"/api/v1/runs/{run_id}/start").raise_for_status()
     peer = ZenohPeer(api, run_id)
     try:

@@ -27,11 +27,10 @@ def total(client: httpx.Client) -> int:
     return count
 
 
-def test_use_sde_false_is_a_422_and_the_runs_stay_readable(admin: httpx.Client) -> None:
+def test_use_sde_false_with_gsde_is_a_422_and_the_runs_stay_readable(admin: httpx.Client) -> None:
     before = total(admin)
-    response = admin.post(
-        "/api/v1/runs", json={"name": "x", "env": "Pendulum-v1", "hyperparams": {"use_sde": False}}
-    )
+    body = {"name": "x", "env": "Pendulum-v1", "hyperparams": {"use_sde": False}}
+    response = admin.post("/api/v1/runs", json={**body, "exploration": {"name": "gsde"}})
     assert response.status_code == 422, response.text
     (entry,) = response.json()["detail"]
     assert entry["loc"] == ["body", "exploration"]
@@ -41,12 +40,14 @@ def test_use_sde_false_is_a_422_and_the_runs_stay_readable(admin: httpx.Client) 
     assert total(admin) == before  # nothing was stored
     run = make_run(admin, hyperparams={"use_sde": False}, exploration={"name": "gaussian"})
     assert admin.get(f"/api/v1/runs/{run['id']}").status_code == 200
+    implied = admin.post("/api/v1/runs", json=body)  # no strategy: the hyperparameters' (SB3's) gaussian
+    assert implied.status_code == 201 and implied.json()["spec"]["exploration"]["name"] == "gaussian"
 
 
 def test_a_stored_spec_that_no_longer_validates_is_listed_with_its_reason(
     api: ApiServer, admin: httpx.Client
 ) -> None:
-    run = make_run(admin, name="stale")
+    run = make_run(admin, name="stale", exploration={"name": "gsde"})
     stale = {**run["spec"], "hyperparams": {"use_sde": False}}  # what the old api stored for item 14
     api.sql("UPDATE runs SET spec = :spec WHERE id = :id", spec=json.dumps(stale), id=run["id"])
     listed = admin.get("/api/v1/runs", params={"limit": 1000})

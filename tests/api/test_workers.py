@@ -27,7 +27,9 @@ def api(shared_api: ApiServer) -> ApiServer:
 
 @pytest.fixture
 def running(api: ApiServer, admin: httpx.Client) -> Iterator[tuple[str, ZenohPeer]]:
-    run_id = make_run(admin, name="workers", workers=2, seed=7, control_hz=50.0)["id"]
+    run_id = make_run(
+        admin, name="workers", workers=2, seed=7, control_hz=50.0, exploration={"name": "gsde"}
+    )["id"]
     admin.post(f"/api/v1/runs/{run_id}/start").raise_for_status()
     peer = ZenohPeer(api, run_id)
     try:
