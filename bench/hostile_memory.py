@@ -57,7 +57,7 @@ def hello(actor: str) -> bytes:
             observation_space=OBS,
             action_space=ACT,
             control_hz=0.0,
-            exploration="gsde",
+            exploration="auto",  # whatever the run explores with
             sde_sample_freq=0,
             seed=0,
         )

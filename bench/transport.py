@@ -70,7 +70,7 @@ def _hello(run_id: str, actor_id: str) -> Any:
         observation_space=BoxSpace.of(np.full(OBS_DIM, -np.inf), np.full(OBS_DIM, np.inf)),
         action_space=BoxSpace.of(-np.ones(ACT_DIM), np.ones(ACT_DIM)),
         control_hz=0.0,
-        exploration="gsde",
+        exploration="auto",  # whatever the run explores with
         sde_sample_freq=0,
         seed=0,
     )

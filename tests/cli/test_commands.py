@@ -151,7 +151,18 @@ def test_validation_errors_name_the_field_and_reason(steady: Steady, tmp_path: P
     assert result.code == EXIT_USAGE
     assert "hyperparams.learning_rat: unknown SAC hyperparameter (known: policy, learning_rate" in result.err
 
-    result = steady("runs", "create", "--env", "Pendulum-v1", "--name", "bad", "-p", "use_sde=false")
+    result = steady(
+        "runs",
+        "create",
+        "--env",
+        "Pendulum-v1",
+        "--name",
+        "bad",
+        "-p",
+        "use_sde=false",
+        "--exploration",
+        "gsde",
+    )
     assert result.code == EXIT_REFUSED  # the cross-field rule is the server's: use_sde vs gsde
     assert "POST /api/v1/runs: 422 Unprocessable" in result.err
     assert "exploration: hyperparams.use_sde: false disagrees" in result.err
