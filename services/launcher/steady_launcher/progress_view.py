@@ -60,6 +60,8 @@ class ProgressView:
             rate = self.updates_per_s()
             eta = f", about {owed / rate:.0f} s left" if rate > 0 else ""
             pace = f"budget collected: training its last {owed:.0f} gradient steps ({rate:.0f}/s{eta})"
+        elif status.num_timesteps >= status.total_timesteps:
+            pace = "budget trained: final evaluation, then the actors stop"
         else:
             pace = f"{self.steps_per_s():.0f} env steps/s, {self.updates_per_s():.0f} updates/s"
         waited = metrics.get("lead/actor_wait_s")
