@@ -219,6 +219,7 @@ class ControlLoop(LoopBase):
             self.episodes += 1
             self._count_episode_ticks()
             self._flush()
+        self.max_lead_seen = max(self.max_lead_seen, self._episode_lead)  # per episode, not per step
         if length == 0:
             return  # paused or stopped before the first step: nothing to report
         self._report(deterministic, length, episode_return, eval_at_step, cut=not ended)
@@ -268,7 +269,6 @@ class ControlLoop(LoopBase):
             return
         lead = self.lead
         self._episode_lead = max(self._episode_lead, lead)
-        self.max_lead_seen = max(self.max_lead_seen, lead)
         bound = self.max_lead_steps
         if bound and self.settings.control_hz == 0 and lead >= bound:
             self._wait_for_credit(bound - 1, timeout_s=None)
