@@ -1,11 +1,14 @@
 # SAC with gSDE, in the RL Zoo's format (hyperparams/sac.yml). Pick an entry with --env / --env-id.
 # Values follow the RL Zoo and the paper's appendix; the learner refuses unknown keys by name.
 
+# The Zoo's Pendulum entry with gSDE-8, the paper's interval: with sde_sample_freq -1 the matrix would be
+# redrawn at every rollout start as in SB3, here every train_freq = 1 step (as jerky as Gaussian noise).
 Pendulum-v1:
   n_timesteps: 20000
   policy: 'MlpPolicy'
   learning_rate: !!float 1e-3
   use_sde: True
+  sde_sample_freq: 8
 
 # The local demo: Pendulum with smaller networks so two actors and a learner share two cores.
 Pendulum-demo:
@@ -13,6 +16,7 @@ Pendulum-demo:
   policy: 'MlpPolicy'
   learning_rate: !!float 1e-3
   use_sde: True
+  sde_sample_freq: 8
   learning_starts: 500
   policy_kwargs: "dict(net_arch=[64, 64])"
 

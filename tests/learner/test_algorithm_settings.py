@@ -82,3 +82,19 @@ def test_ppo_and_a2c_get_the_on_policy_algorithm_with_the_agreed_sample_freq() -
         assert (
             algorithm.hello_fields()["sde_sample_freq"] == 4 and algorithm.hello_fields()["algorithm"] == algo
         )
+
+
+def test_sac_actors_are_told_sb3s_resample_interval() -> None:
+    """A Zoo entry with use_sde and train_freq 8 (HalfCheetah's) resamples every 8 steps, as SB3's SAC
+    does at each rollout start; an explicit sde_sample_freq and episodic rollouts keep theirs."""
+    from steady_learner.main import build_algorithm
+
+    cases = {
+        ("use_sde=true", "train_freq=8"): 8,
+        ("use_sde=true", "train_freq=8", "sde_sample_freq=16"): 16,
+        ("use_sde=true", "train_freq=[1, episode]", "gradient_steps=-1"): -1,
+    }
+    for overrides, expected in cases.items():
+        algorithm, exploration = build_algorithm(settings_for(), None, list(overrides), None)
+        assert exploration.sample_freq == expected, overrides
+        assert algorithm.hello_fields()["sde_sample_freq"] == expected, overrides

@@ -38,7 +38,16 @@ def run_exploration(
         )
     strategy = Exploration.parse(name, settings.exploration_params, sde_sample_freq=params.sde_sample_freq)
     check_exploration(given or {}, strategy, settings.exploration_params)
-    return strategy
+    resampled = params.sb3_resampling(strategy)
+    if resampled is not strategy:
+        log.info(
+            "%s redraws its matrix every %d steps: sample_freq -1 is every rollout start, as in SB3, "
+            "and a rollout is train_freq=%d steps",
+            name,
+            resampled.sample_freq,
+            resampled.sample_freq,
+        )
+    return resampled
 
 
 def on_policy_algorithm(

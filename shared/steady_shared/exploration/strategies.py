@@ -18,7 +18,8 @@ lowpass    squashed_gaussian unstructured noise, then a Butterworth low-pass fil
 Parameters (all optional; unknown names are refused):
 
 * ``gsde`` / ``sde_obs``: ``sample_freq`` (n >= 1, or -1 for once per episode; default: the
-  hyperparameter ``sde_sample_freq``);
+  hyperparameter ``sde_sample_freq``; a SAC learner turns -1 into SB3's every-rollout-start, see
+  :meth:`steady_shared.params.sac.SACParams.sb3_resampling`);
 * ``ou``: ``sigma`` (0.2, as in the paper), ``theta`` (0.15) and ``dt`` (0.01), SB3's defaults;
 * ``param_noise``: ``sigma`` (initial std of the weight perturbation, 0.2), ``desired_action_stddev``
   (0.2, the target distance in normalised action space), ``adoption_coefficient`` (1.01) and

@@ -385,7 +385,8 @@ class SACParams(ZooParams):
         metadata=about(
             integer(1, 10**6, minus_one=True),
             "-1 or int >= 1",
-            "Actors redraw the gSDE noise every n steps; -1: once per episode.",
+            "Actors redraw the gSDE noise every n steps; -1: at every rollout start, as SB3 (every "
+            'train_freq steps; once per episode with [1, "episode"]).',
         ),
     )
     use_sde_at_warmup: bool = field(
@@ -406,6 +407,16 @@ class SACParams(ZooParams):
         if isinstance(self.train_freq, list):
             return int(self.train_freq[0]), str(self.train_freq[1])
         return int(self.train_freq), "step"
+
+    def sb3_resampling(self, strategy: Exploration) -> Exploration:
+        """`strategy` with the resample interval SB3's SAC gives it: SB3 draws a new gSDE matrix at the
+        start of every rollout (``collect_rollouts``), so a ``sample_freq`` of -1 means every
+        ``train_freq`` steps when the rollouts are steps; with rollouts of episodes it stays -1, the
+        actors' once per episode. Other strategies (and n >= 1) come back as they are."""
+        every, unit = self.train_every()
+        if not strategy.use_sde or strategy.sample_freq != -1 or unit != "step":
+            return strategy
+        return Exploration.parse(strategy.name, {**strategy.params, "sample_freq": every})
 
 
 def known_keys() -> tuple[str, ...]:

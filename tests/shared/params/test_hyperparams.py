@@ -332,3 +332,21 @@ def test_sde_sample_freq_must_agree_with_the_strategys_sample_freq() -> None:
     check_exploration({"sde_sample_freq": 4}, Exploration.parse("gsde"), {})
     with pytest.raises(HyperparamError, match=r"^sde_sample_freq: 4 disagrees .*sample_freq \(8\)"):
         check_exploration({"sde_sample_freq": 4}, gsde, {"sample_freq": 8})
+
+
+def test_sb3_resampling_follows_sb3s_rollout_start() -> None:
+    """SB3's SAC redraws the gSDE matrix at every rollout start: sde_sample_freq -1 is every train_freq
+    steps with step rollouts (the Zoo's HalfCheetah entry: every 8), once per episode with episode
+    rollouts; an explicit n and the strategies without a matrix are left alone."""
+    gsde = Exploration.parse("gsde", sde_sample_freq=-1)
+    assert SACParams.from_zoo({"train_freq": 8}).sb3_resampling(gsde).sample_freq == 8
+    assert SACParams.from_zoo({}).sb3_resampling(gsde).sample_freq == 1
+    episodic = SACParams.from_zoo({"train_freq": [1, "episode"]})
+    assert episodic.sb3_resampling(gsde) is gsde
+    explicit = Exploration.parse("gsde", {"sample_freq": 4})
+    assert SACParams.from_zoo({"train_freq": 8}).sb3_resampling(explicit) is explicit
+    obs = Exploration.parse("sde_obs", sde_sample_freq=-1)
+    assert SACParams.from_zoo({"train_freq": 3}).sb3_resampling(obs).params == {"sample_freq": 3}
+    for name in ("gaussian", "param_noise", "ou"):
+        strategy = Exploration.parse(name)
+        assert SACParams.from_zoo({"train_freq": 8}).sb3_resampling(strategy) is strategy
