@@ -18,6 +18,7 @@ import yaml
 from _common import BENCH
 
 ZOO_FILE = BENCH / "configs" / "zoo_sac.yml"
+ZOO_TD3_FILE = BENCH / "configs" / "td3_zoo.yml"
 
 
 def load_entry(env_id: str, path: Path = ZOO_FILE) -> dict[str, Any]:
@@ -37,9 +38,20 @@ def _policy_kwargs(value: Any) -> dict[str, Any]:
     raise ValueError(f"policy_kwargs: expected dict(...) or a mapping, got {value!r}")
 
 
-def sb3_kwargs(entry: dict[str, Any]) -> dict[str, Any]:
-    """Keyword arguments for `SAC("MlpPolicy", env, **kwargs)` from a Zoo entry (overrides applied)."""
-    kwargs = {k: v for k, v in entry.items() if k not in ("policy", "n_timesteps")}
+def sb3_kwargs(entry: dict[str, Any], env: Any = None) -> dict[str, Any]:
+    """Keyword arguments for `SAC("MlpPolicy", env, **kwargs)` (or TD3's) from a Zoo entry (overrides
+    applied); `noise_type: normal` with `noise_std` becomes a NormalActionNoise sized for `env`'s
+    actions, as the Zoo's ExperimentManager builds it."""
+    kwargs = {k: v for k, v in entry.items() if k not in ("policy", "n_timesteps", "noise_type", "noise_std")}
+    if entry.get("noise_type") is not None:
+        import numpy as np
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        if entry["noise_type"] != "normal" or env is None:
+            raise ValueError(f"only noise_type normal with an env is built here, got {entry['noise_type']!r}")
+        n = int(env.action_space.shape[0])
+        sigma = float(entry.get("noise_std", 0.1))
+        kwargs["action_noise"] = NormalActionNoise(mean=np.zeros(n), sigma=sigma * np.ones(n))
     if isinstance(kwargs.get("train_freq"), list):
         kwargs["train_freq"] = (int(kwargs["train_freq"][0]), str(kwargs["train_freq"][1]))
     if "policy_kwargs" in kwargs:

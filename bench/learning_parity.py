@@ -68,11 +68,24 @@ from _common import (
     spawn,
     write_json,
 )
-from _zoo import ZOO_FILE, load_entry, make_env, sb3_kwargs
+from _zoo import ZOO_FILE, ZOO_TD3_FILE, load_entry, make_env, sb3_kwargs
 
 SCRIPT = Path(__file__).resolve()
 MODES = ("ratio", "episodic", "free")
-STRATEGIES = ("gsde", "gaussian")
+STRATEGIES = {"sac": ("gsde", "gaussian"), "td3": ("gsde", "normal")}
+"""Each algorithm's strategies: gSDE against its unstructured Gaussian (SAC's own, TD3's action noise)."""
+ZOO_FILES = {"sac": ZOO_FILE, "td3": ZOO_TD3_FILE}
+TD3_NORMAL = {"noise_type": "normal", "noise_std": 0.1}
+"""TD3's Gaussian exploration: the Zoo's and the paper's NormalActionNoise."""
+TD3_PAPER_GSDE = {
+    "use_sde": True,
+    "learning_rate": 6e-4,
+    "train_freq": 64,
+    "gradient_steps": 64,
+    "lr_sde": 1.5e-3,
+    "policy_kwargs": "dict(net_arch=[400, 300], log_std_init=-3.62)",
+}
+"""The gSDE column of the paper's TD3 table, applied to its Bullet tasks (Pendulum: use_sde only)."""
 PAPER_SAC = {
     # table "results-bullet" of the paper: mean +- s.e. over 10 runs of 1e6 steps (return, C_train);
     # gsde is its gSDE-8 row, gaussian its "w/ unstructured" row
@@ -84,6 +97,17 @@ PAPER_SAC = {
     ("HopperBulletEnv-v0", "gaussian"): ((2434, 190), (3.6, 0.1)),
     ("Walker2DBulletEnv-v0", "gsde"): ((2341, 45), (2.5, 0.1)),
     ("Walker2DBulletEnv-v0", "gaussian"): ((2225, 35), (3.6, 0.1)),
+}
+PAPER_TD3 = {
+    # table "res-bullet-offpolicy": final return, mean +- s.e. over 10 runs of 1e6 steps (no C_train)
+    ("HalfCheetahBulletEnv-v0", "gsde"): (2578, 44),
+    ("HalfCheetahBulletEnv-v0", "normal"): (2687, 67),
+    ("AntBulletEnv-v0", "gsde"): (3267, 34),
+    ("AntBulletEnv-v0", "normal"): (2865, 278),
+    ("HopperBulletEnv-v0", "gsde"): (2353, 78),
+    ("HopperBulletEnv-v0", "normal"): (2470, 111),
+    ("Walker2DBulletEnv-v0", "gsde"): (1989, 153),
+    ("Walker2DBulletEnv-v0", "normal"): (2106, 67),
 }
 EVAL_SEED_OFFSET = 10_000
 
@@ -99,13 +123,28 @@ def mode_overrides(env_id: str, mode: str) -> dict[str, Any]:
 
 
 def run_entry(
-    env_id: str, mode: str, budget: int, learning_starts: int | None, strategy: str = "gsde"
+    env_id: str,
+    mode: str,
+    budget: int,
+    learning_starts: int | None,
+    strategy: str = "gsde",
+    algo: str = "sac",
 ) -> dict[str, Any]:
-    """The Zoo entry with the mode's and the strategy's overrides (use_sde true for gsde, false for
-    gaussian), the budget and (if given) learning_starts applied."""
-    entry = load_entry(env_id)
-    entry.update(mode_overrides(env_id, mode))
-    entry["use_sde"] = strategy == "gsde"
+    """The Zoo entry with the mode's and the strategy's overrides (SAC: use_sde true for gsde, false
+    for gaussian; TD3: TD3_PAPER_GSDE on the Bullet tasks or use_sde for gsde, TD3_NORMAL for normal),
+    the budget and (if given) learning_starts applied."""
+    entry = load_entry(env_id, ZOO_FILES[algo])
+    if algo == "td3":
+        entry.update(
+            TD3_NORMAL
+            if strategy == "normal"
+            else TD3_PAPER_GSDE
+            if "Bullet" in env_id
+            else {"use_sde": True}
+        )
+    entry.update(mode_overrides(env_id, mode) if algo == "sac" else {})
+    if algo == "sac":
+        entry["use_sde"] = strategy == "gsde"
     if strategy != "gsde":
         entry.pop("sde_sample_freq", None)
     entry["n_timesteps"] = budget
@@ -118,13 +157,14 @@ def run_entry(
 def worker_sb3(args: argparse.Namespace) -> None:
     """Train the plain-SB3 baseline and save it; print a JSON line with wall time and update count."""
     import torch
-    from stable_baselines3 import SAC
 
     torch.set_num_threads(1)
     entry = json.loads(args.entry)
     env = make_env(args.env)
     started = time.perf_counter()
-    model = SAC("MlpPolicy", env, seed=args.seed, device="cpu", verbose=0, **sb3_kwargs(entry))
+    model = sb3_class(args.algo)(
+        "MlpPolicy", env, seed=args.seed, device="cpu", verbose=0, **sb3_kwargs(entry, env)
+    )
     model.learn(total_timesteps=int(entry["n_timesteps"]))
     wall = time.perf_counter() - started
     model.save(args.model)
@@ -138,6 +178,13 @@ def worker_sb3(args: argparse.Namespace) -> None:
             }
         )
     )
+
+
+def sb3_class(algo: str) -> Any:
+    """stable_baselines3.SAC or TD3 (plain SB3: its TD3 has no gSDE, so only TD3 normal has an SB3 job)."""
+    from stable_baselines3 import SAC, TD3
+
+    return {"sac": SAC, "td3": TD3}[algo]
 
 
 def buffer_continuity_cost(model: Any) -> float:
@@ -156,15 +203,15 @@ def buffer_continuity_cost(model: Any) -> float:
 
 
 def worker_eval(args: argparse.Namespace) -> None:
-    """Evaluate a saved SAC zip deterministically on a fresh env; print a JSON line of returns."""
+    """Evaluate a saved SAC or TD3 zip deterministically on a fresh env (Steady's TD3 zips load with
+    SB3's TD3: the policy class is found by its import path); print a JSON line of returns."""
     import torch
-    from stable_baselines3 import SAC
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     torch.set_num_threads(1)
-    model = SAC.load(args.model, device="cpu")
+    model = sb3_class(args.algo).load(args.model, device="cpu")
     env = DummyVecEnv([lambda: Monitor(make_env(args.env))])
     env.seed(args.seed)
     returns, lengths = evaluate_policy(
@@ -177,14 +224,13 @@ def worker_eval(args: argparse.Namespace) -> None:
 def worker_calibrate(args: argparse.Namespace) -> None:
     """Time SB3 `train()` (the learner's own update call) on a buffer of random transitions."""
     import torch
-    from stable_baselines3 import SAC
 
     torch.set_num_threads(1)
     entry = json.loads(args.entry)
-    kwargs = sb3_kwargs(entry)
-    kwargs["learning_starts"] = 1000
     env = make_env(args.env)
-    model = SAC("MlpPolicy", env, seed=0, device="cpu", verbose=0, **kwargs)
+    kwargs = sb3_kwargs({k: v for k, v in entry.items() if k not in ("use_sde", "lr_sde")}, env)
+    kwargs["learning_starts"] = 1000
+    model = sb3_class(args.algo)("MlpPolicy", env, seed=0, device="cpu", verbose=0, **kwargs)
     model.learn(total_timesteps=1000)  # fills the buffer with 1000 random steps (no update yet)
     batch = int(kwargs.get("batch_size", 256))
     model.train(gradient_steps=16, batch_size=batch)
@@ -229,7 +275,8 @@ class Parity:
         self.control_hz: float = 0.0
 
     def entry(self, mode: str, strategy: str = "gsde") -> dict[str, Any]:
-        return run_entry(self.args.env, mode, self.args.budget, self.args.learning_starts, strategy)
+        args = self.args
+        return run_entry(args.env, mode, args.budget, args.learning_starts, strategy, args.algo)
 
     def calibrate(self) -> None:
         """Pick the ratio-mode control rate: hz_fraction x SB3 train() rate under --jobs parallel load."""
@@ -245,6 +292,8 @@ class Parity:
         argv = [
             "--worker",
             "calibrate",
+            "--algo",
+            args.algo,
             "--env",
             args.env,
             "--entry",
@@ -292,6 +341,8 @@ class Parity:
             [
                 "--worker",
                 "eval",
+                "--algo",
+                self.args.algo,
                 "--env",
                 self.args.env,
                 "--model",
@@ -318,6 +369,7 @@ class Parity:
                     k: result.get(k)
                     for k in (
                         "env",
+                        "algo",
                         "system",
                         "actors",
                         "mode",
@@ -347,6 +399,7 @@ class Parity:
         entry = self.entry(job.mode, job.strategy)
         return {
             "env": self.args.env,
+            "algo": self.args.algo,
             "system": job.system,
             "label": job.label,
             "actors": job.actors,
@@ -360,7 +413,8 @@ class Parity:
 
     def _sb3(self, job: Job, job_dir: Path) -> dict[str, Any]:
         model = job_dir / "model.zip"
-        argv = ["--worker", "sb3", "--env", self.args.env, "--seed", str(job.seed), "--model", str(model)]
+        argv = ["--worker", "sb3", "--algo", self.args.algo, "--env", self.args.env, "--seed", str(job.seed)]
+        argv += ["--model", str(model)]
         argv += ["--entry", json.dumps(self.entry(job.mode, job.strategy))]
         trained = _worker(argv, self.args.nice, self.args.job_timeout_s)
         return {**self._base(job), **trained, "model": str(model)}
@@ -371,9 +425,8 @@ class Parity:
         run_id = f"parity-{job.name}-{int(time.time())}"
         run_dir = job_dir / "run"
         port = free_port()
-        overrides = {
-            k: v for k, v in entry.items() if k not in load_entry(args.env) or load_entry(args.env)[k] != v
-        }
+        zoo = load_entry(args.env, ZOO_FILES[args.algo])
+        overrides = {k: v for k, v in entry.items() if k not in zoo or zoo[k] != v}
         learner = spawn(
             "learner",
             learner_argv(
@@ -381,11 +434,18 @@ class Parity:
                 run_dir,
                 port,
                 train_mode="episodic" if job.mode == "episodic" else "ratio",
-                hyperparams=ZOO_FILE,
+                hyperparams=ZOO_FILES[args.algo],
                 env_id=args.env,
                 params=overrides,
                 seed=job.seed,
-                extra=["--checkpoint-every-steps", str(10**9), "--final-eval-episodes", "0"],
+                extra=[
+                    "--algo",
+                    args.algo,
+                    "--checkpoint-every-steps",
+                    str(10**9),
+                    "--final-eval-episodes",
+                    "0",
+                ],
             ),
             job_dir / "logs",
             nice=args.nice,
@@ -465,7 +525,7 @@ def _cell(values: list[float], digits: int) -> str:
     return f"{mean:.{digits}f} +- {se:.{digits}f}"
 
 
-def report(results: list[dict[str, Any]], env_id: str) -> dict[str, Any]:
+def report(results: list[dict[str, Any]], env_id: str, algo: str = "sac") -> dict[str, Any]:
     """Print one table per mode and strategy (each system's deterministic return and C_train, mean
     +- s.e. over seeds, wall time, and where Steady's mean lies against SB3's per-seed range); return
     it as a mapping."""
@@ -479,7 +539,10 @@ def report(results: list[dict[str, Any]], env_id: str) -> dict[str, Any]:
         }
         sb3 = [r["eval_mean"] for r in rows.get("sb3", [])]
         entry: dict[str, Any] = {}
-        print(f"\n{env_id} {mode} {strategy}: deterministic eval return and C_train, mean +- s.e. over seeds")
+        print(
+            f"\n{env_id} {algo} {mode} {strategy}: deterministic eval return and C_train, "
+            "mean +- s.e. over seeds"
+        )
         for label, items in rows.items():
             returns = [r["eval_mean"] for r in items]
             costs = [r["c_train"] for r in items if r.get("c_train") is not None]
@@ -503,7 +566,11 @@ def report(results: list[dict[str, Any]], env_id: str) -> dict[str, Any]:
                 f"per seed {', '.join(f'{v:.1f}' for v in returns)}"
                 + ("" if inside is None else f"   {'inside' if inside else 'OUTSIDE'} SB3's seed range")
             )
-        paper = PAPER_SAC.get((env_id, strategy))
+        td3 = PAPER_TD3.get((env_id, strategy)) if algo == "td3" else None
+        if td3 is not None:
+            entry["paper"] = {"return": list(td3), "c_train": None, "budget": 10**6, "runs": 10}
+            print(f"  {'paper':<10} return {td3[0]:>9} +- {td3[1]:<6}   (TD3, 1e6 steps, 10 runs)")
+        paper = PAPER_SAC.get((env_id, strategy)) if algo == "sac" else None
         if paper is not None:
             (ret, ret_se), (cost, cost_se) = paper
             entry["paper"] = {
@@ -524,9 +591,14 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--env", default="Pendulum-v1", help="an entry of bench/configs/zoo_sac.yml")
+    parser.add_argument("--algo", choices=tuple(STRATEGIES), default="sac", help="sac or td3")
+    parser.add_argument(
+        "--env", default="Pendulum-v1", help="an entry of bench/configs/zoo_sac.yml (td3: td3_zoo.yml)"
+    )
     parser.add_argument("--modes", default="ratio,episodic", help="comma-separated: ratio, episodic, free")
-    parser.add_argument("--strategies", default="gsde", help="comma-separated: gsde, gaussian")
+    parser.add_argument(
+        "--strategies", default="gsde", help="comma-separated: gsde, gaussian (td3: gsde, normal)"
+    )
     parser.add_argument("--actors", default="1", help="free mode: comma-separated Steady actor counts")
     parser.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds")
     parser.add_argument("--budget", type=int, default=None, help="env steps (default: the Zoo n_timesteps)")
@@ -564,10 +636,31 @@ def main(argv: list[str] | None = None) -> None:
             400,
             100,
         )
-        args.strategies, args.actors = "gsde,gaussian", "2"
-        args.eval_episodes, args.job_timeout_s = 1, 300.0
-        args.out = args.out or smoke.out("parity")
-    zoo = load_entry(args.env)
+        args.actors, args.eval_episodes, args.job_timeout_s = "2", 1, 300.0
+        out = args.out or smoke.out("parity")
+        results, expected = [], 0
+        for algo, strategies in (("sac", "gsde,gaussian"), ("td3", "normal,gsde")):
+            run_args = argparse.Namespace(**{**vars(args), "algo": algo, "strategies": strategies})
+            run_args.out = out / algo
+            done, jobs = run(run_args, parser)
+            results, expected = results + done, expected + jobs
+        smoke.require(len(results) == expected, f"{expected - len(results)} of {expected} jobs failed")
+        smoke.figures(
+            "learning_parity",
+            {
+                f"{r.get('algo', 'sac')}-{r['label']}-{r['mode']}-{r['strategy']}": {
+                    k: r.get(k) for k in ("eval_mean", "c_train", "n_updates", "wall_s", "num_timesteps")
+                }
+                for r in results
+            },
+        )
+        return
+    run(args, parser)
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> tuple[list[dict[str, Any]], int]:
+    """Run every job of `args` and print the report; the results and how many jobs there were."""
+    zoo = load_entry(args.env, ZOO_FILES[args.algo])
     zoo_budget = int(zoo["n_timesteps"])
     if args.budget is None:
         args.budget = zoo_budget
@@ -578,12 +671,16 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--modes must be from {', '.join(MODES)}")
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     strategies = [x.strip() for x in args.strategies.split(",") if x.strip()]
-    if not set(strategies) <= set(STRATEGIES):
-        parser.error(f"--strategies must be from {', '.join(STRATEGIES)}")
+    if not set(strategies) <= set(STRATEGIES[args.algo]):
+        parser.error(f"--strategies must be from {', '.join(STRATEGIES[args.algo])} for {args.algo}")
+    if args.algo == "td3" and set(modes) != {"free"}:
+        parser.error("--algo td3 runs the free mode (the Zoo's schedule with the ratio held)")
     counts = sorted({int(n) for n in args.actors.split(",") if n.strip()})
     if not counts or min(counts) < 1:
         parser.error("--actors must list counts >= 1")
-    args.out = args.out or RESULTS / f"parity-{args.env}"
+    args.out = args.out or RESULTS / (
+        f"parity-{args.env}" if args.algo == "sac" else f"parity-td3-{args.env}"
+    )
     parity = Parity(args)
     print(f"machine: {machine_line()}", flush=True)
     learning_starts = parity.entry(modes[0]).get("learning_starts", 100)
@@ -600,7 +697,7 @@ def main(argv: list[str] | None = None) -> None:
         for mode in modes
         for strategy in strategies
         for job in [
-            Job("sb3", mode, seed, strategy),
+            *([Job("sb3", mode, seed, strategy)] if (args.algo, strategy) != ("td3", "gsde") else []),
             *(Job("steady", mode, seed, strategy, n) for n in (counts if mode == "free" else [1])),
         ]
     ]
@@ -613,22 +710,12 @@ def main(argv: list[str] | None = None) -> None:
                 results.append(future.result())
             except Exception as error:  # keep the other jobs' results
                 print(f"job failed: {error}", file=sys.stderr, flush=True)
-    table = report(results, args.env)
-    if args.smoke:
-        smoke.require(len(results) == len(jobs), f"{len(jobs) - len(results)} of {len(jobs)} jobs failed")
-        smoke.figures(
-            "learning_parity",
-            {
-                f"{r['label']}-{r['mode']}-{r['strategy']}": {
-                    k: r.get(k) for k in ("eval_mean", "c_train", "n_updates", "wall_s", "num_timesteps")
-                }
-                for r in results
-            },
-        )
+    table = report(results, args.env, args.algo)
     write_json(
         args.out / "summary.json",
         {"env": args.env, "machine": machine_line(), "wall_s": time.perf_counter() - started, "modes": table},
     )
+    return results, len(jobs)
 
 
 if __name__ == "__main__":

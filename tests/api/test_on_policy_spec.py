@@ -118,7 +118,8 @@ def test_the_schema_documents_every_ppo_key() -> None:
     assert "n_envs" in fields and "number of parallel workers" in (fields["n_envs"].description or "")
     schema = RunSpec.model_json_schema()
     refs = {item.get("$ref", "") for item in schema["properties"]["hyperparams"]["anyOf"]}
-    assert {ref.rsplit("/", 1)[-1] for ref in refs} == {"SACHyperparams", "PPOHyperparams", "A2CHyperparams"}
+    names = {ref.rsplit("/", 1)[-1] for ref in refs}
+    assert names == {"SACHyperparams", "TD3Hyperparams", "PPOHyperparams", "A2CHyperparams"}
 
 
 def test_shared_noise_gives_every_slot_one_seed() -> None:

@@ -47,8 +47,8 @@ def test_bad_values_are_refused_by_name(argv: list[str], words: str) -> None:
 
 def test_an_unknown_algorithm_is_refused_by_the_cli(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exited:
-        build_parser().parse_args(["--run-id", "r", "--algo", "td3"])
-    assert exited.value.code == 2 and "invalid choice: 'td3'" in capsys.readouterr().err
+        build_parser().parse_args(["--run-id", "r", "--algo", "ddpg"])
+    assert exited.value.code == 2 and "invalid choice: 'ddpg'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

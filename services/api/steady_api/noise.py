@@ -27,6 +27,7 @@ from steady_shared.exploration.gsde import sde_std
 from steady_shared.params.run import ON_POLICY
 from steady_shared.policies.actor_critic import ActorCriticConfig, ActorCriticPolicy
 from steady_shared.policies.obs_normalization import split_normalization
+from steady_shared.policies.sac_actor import SDE_DISTRIBUTIONS
 from steady_shared.protocol.messages import PolicyWeights
 
 MAX_REPLAY_VALUES = 500_000_000
@@ -54,7 +55,7 @@ def noise_shape(weights: PolicyWeights, algorithm: str = "sac") -> NoiseShape:
         return NoiseShape(int(sigma.shape[0]), int(sigma.shape[1]), sigma, weights.version)
     config = weights.config
     distribution = config.get("distribution", "sde_latent")
-    if distribution not in ("sde_latent", "sde_obs"):
+    if distribution not in SDE_DISTRIBUTIONS:
         raise NoiseUnavailable(f"the policy's distribution {distribution} has no exploration matrix")
     log_std = weights.arrays.get("log_std")
     mu = weights.arrays.get("mu.weight")

@@ -57,6 +57,7 @@ from steady_shared.params.run import (
     options_for,
 )
 from steady_shared.params.sac import RUN_SPEC_REFUSED, HyperparamError, ZooParams, check_exploration
+from steady_shared.params.td3 import TD3Params, check_td3_exploration
 
 log = logging.getLogger(__name__)
 
@@ -153,6 +154,9 @@ if TYPE_CHECKING:
     class SACHyperparams(_Hyperparams):
         """SAC hyperparameters with the RL Zoo's names."""
 
+    class TD3Hyperparams(_Hyperparams):
+        """TD3 hyperparameters with the RL Zoo's names (and the paper's gSDE keys)."""
+
     class PPOHyperparams(_Hyperparams):
         """PPO hyperparameters with the RL Zoo's names."""
 
@@ -161,15 +165,39 @@ if TYPE_CHECKING:
 
 else:
     SACHyperparams = _hyperparams_model("sac")
+    TD3Hyperparams = _hyperparams_model("td3")
     PPOHyperparams = _hyperparams_model("ppo")
     A2CHyperparams = _hyperparams_model("a2c")
 
 HYPERPARAMS: dict[str, type[_Hyperparams]] = {
     "sac": SACHyperparams,
+    "td3": TD3Hyperparams,
     "ppo": PPOHyperparams,
     "a2c": A2CHyperparams,
 }
 """The hyperparameter model of each algorithm."""
+
+
+def _td3_exploration(value: ExplorationSpec, hyper: Any) -> ExplorationSpec:
+    """A TD3 run's strategy: what its hyperparameters imply when none is named (use_sde: gsde,
+    noise_type: normal or ou with noise_std as sigma, else none), and a named one must agree."""
+    if not isinstance(hyper, _Hyperparams):
+        return value if value.name is not None else value.model_copy(update={"name": "none"})
+    given = hyper.given()
+    try:
+        params = TD3Params.from_zoo(given)
+        if value.name is None:
+            implied = params.implied_exploration()
+            chosen = {"sigma": params.noise_std} if params.noise_std is not None else {}
+            value = value.model_copy(update={"name": implied.name, "params": {**chosen, **value.params}})
+        assert value.name is not None
+        strategy = Exploration.parse(value.name, value.params, sde_sample_freq=params.sde_sample_freq)
+        check_td3_exploration(params, given, strategy)
+    except ExplorationError as error:
+        raise ValueError(str(error)) from None
+    except HyperparamError as error:
+        raise ValueError(f"hyperparams.{error}") from None
+    return value
 
 
 def known_hyperparams(algorithm: str) -> tuple[str, ...]:
@@ -306,7 +334,9 @@ class RunSpec(_Model):
         return value
 
     @field_validator(
-        "hyperparams", mode="plain", json_schema_input_type=SACHyperparams | PPOHyperparams | A2CHyperparams
+        "hyperparams",
+        mode="plain",
+        json_schema_input_type=SACHyperparams | TD3Hyperparams | PPOHyperparams | A2CHyperparams,
     )
     @classmethod
     def _hyperparams(cls, value: Any, info: ValidationInfo) -> _Hyperparams:
@@ -405,6 +435,8 @@ class RunSpec(_Model):
     def _exploration(cls, value: ExplorationSpec, info: ValidationInfo) -> ExplorationSpec:
         algorithm = info.data.get("algorithm")
         hyper = info.data.get("hyperparams")
+        if algorithm == "td3":
+            return _td3_exploration(value, hyper)
         if value.name is None:  # what the hyperparameters imply (SB3's use_sde default is false)
             use_sde = isinstance(hyper, _Hyperparams) and hyper.given().get("use_sde") is True
             value = value.model_copy(update={"name": "gsde" if use_sde else "gaussian"})

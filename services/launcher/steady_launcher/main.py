@@ -18,7 +18,7 @@ from typing import Any
 
 from steady_shared.exploration.strategies import add_exploration_arguments
 from steady_shared.params.by_algorithm import from_zoo
-from steady_shared.params.run import Role, add_run_arguments, options_for, run_values
+from steady_shared.params.run import ON_POLICY, Role, add_run_arguments, options_for, run_values
 from steady_shared.params.sac import HyperparamError, ZooParams
 from steady_shared.params.zoo_file import load_raw
 from steady_shared.ports import free_port
@@ -112,7 +112,7 @@ def learner_command(args: argparse.Namespace, run_id: str, run_dir: Path, endpoi
         command += flags(hyperparams=args.hyperparams, env_id=args.hyperparams_entry or args.env)
     for override in args.param:
         command += ["-p", override]
-    if args.algo != "sac":  # the learner waits for this many workers' rollouts each round
+    if args.algo in ON_POLICY:  # the learner waits for this many workers' rollouts each round
         command += ["-p", f"n_envs={args.actors}"]
     if args.total_timesteps:
         command += ["-p", f"n_timesteps={args.total_timesteps}"]
@@ -164,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     except HyperparamError as error:
         parser.error(f"hyperparameters for {args.algo}: {error}")
     args.actors, why = worker_count(args, params)
-    if args.algo != "sac":
+    if args.algo in ON_POLICY:
         print(f"{args.algo}: {args.actors} worker(s) ({why})", flush=True)
     run_id = args.run_id or f"{args.env.replace(':', '.').replace('/', '.')}__{args.seed}__{int(time.time())}"
     run_dir = args.runs_dir / run_id
@@ -257,7 +257,7 @@ def print_summary(run_dir: Path, interrupted: bool) -> None:
         if bound
         else "actors never waited for training (max_lead_steps 0)"
     )
-    if learner.get("algorithm", "sac") == "sac":
+    if learner.get("algorithm", "sac") not in ON_POLICY:
         scheduled = metrics.get("train/scheduled_updates_per_step", 0.0)
         print(
             f"updates per env step {metrics.get('train/updates_per_step', 0.0):.3f} "

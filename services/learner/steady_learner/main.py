@@ -5,12 +5,14 @@ from __future__ import annotations
 import logging
 import sys
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 from steady_shared.exploration.strategies import Exploration
 from steady_shared.params.on_policy import A2CParams, PPOParams
 from steady_shared.params.run import ON_POLICY
 from steady_shared.params.sac import SACParams, check_exploration
+from steady_shared.params.td3 import TD3Params, check_td3_exploration
 from steady_shared.signals import on_stop_signals
 
 from steady_learner.algorithm import Algorithm
@@ -19,6 +21,7 @@ from steady_learner.on_policy.algorithm import OnPolicyAlgorithm
 from steady_learner.sac.algorithm import SACAlgorithm
 from steady_learner.service import Learner
 from steady_learner.settings import LearnerSettings, build_parser, settings_from_args
+from steady_learner.td3.algorithm import TD3Algorithm
 
 log = logging.getLogger(__name__)
 
@@ -74,6 +77,36 @@ def on_policy_algorithm(
     return OnPolicyAlgorithm(settings, params, exploration), exploration
 
 
+def td3_algorithm(
+    settings: LearnerSettings, hyperparams: str | None, overrides: list[str], env_id: str | None
+) -> tuple[Algorithm, Exploration]:
+    """TD3: without --exploration, what the hyperparameters imply (use_sde: gsde, noise_type: normal or
+    ou with noise_std, else none as SB3); a chosen strategy must agree with them, and gsde trains the
+    paper's TD3 + gSDE whether or not use_sde was given."""
+    given = load_given(hyperparams, overrides, env_id=env_id, algorithm="td3")
+    params = load_params_for("td3", hyperparams, overrides, env_id=env_id)
+    assert isinstance(params, TD3Params)
+    if settings.exploration is None:
+        strategy = params.implied_exploration()
+        if settings.exploration_params:
+            strategy = Exploration.parse(
+                strategy.name,
+                {**strategy.params, **settings.exploration_params},
+                sde_sample_freq=params.sde_sample_freq,
+            )
+        log.info("exploration %s: what the TD3 hyperparameters imply (use_sde, noise_type)", strategy.name)
+    else:
+        strategy = Exploration.parse(
+            settings.exploration, settings.exploration_params, sde_sample_freq=params.sde_sample_freq
+        )
+    check_td3_exploration(params, given, strategy)
+    if params.use_sde != (strategy.name == "gsde"):
+        params = replace(params, use_sde=strategy.name == "gsde")
+        params.check()
+    strategy = params.sb3_resampling(strategy)
+    return TD3Algorithm(settings, params, strategy), strategy
+
+
 def build_algorithm(
     settings: LearnerSettings, hyperparams: str | None, overrides: list[str], env_id: str | None
 ) -> tuple[Algorithm, Exploration]:
@@ -81,6 +114,8 @@ def build_algorithm(
     ParamsError or ValueError with the reason when they do not fit."""
     if settings.algorithm in ON_POLICY:
         return on_policy_algorithm(settings, hyperparams, overrides, env_id)
+    if settings.algorithm == "td3":
+        return td3_algorithm(settings, hyperparams, overrides, env_id)
     given = load_given(hyperparams, overrides, env_id=env_id)
     params = SACParams.from_zoo(given)
     exploration = run_exploration(settings, params, given)

@@ -9,6 +9,7 @@ name       distribution      what the actor does
 gsde       sde_latent        gSDE: ``tanh(mu(s) + latent(s) @ theta)``, theta redrawn every n steps
 sde_obs    sde_obs           original SDE: the noise is ``s @ theta`` (the observation, not the latent)
 gaussian   squashed_gaussian SAC's unstructured ``tanh(mu(s) + std(s) * eps)``, eps drawn every step
+normal     squashed_gaussian N(0, sigma^2) added to ``tanh(mu(s))`` (SB3's NormalActionNoise)
 ou         squashed_gaussian Ornstein-Uhlenbeck noise added to the deterministic action ``tanh(mu(s))``
 param_noise squashed_gaussian adaptive parameter-space noise on the actor's copy of the weights
 none       squashed_gaussian ``tanh(mu(s))`` only
@@ -20,6 +21,7 @@ Parameters (all optional; unknown names are refused):
 * ``gsde`` / ``sde_obs``: ``sample_freq`` (n >= 1, or -1 for once per episode; default: the
   hyperparameter ``sde_sample_freq``; a SAC learner turns -1 into SB3's every-rollout-start, see
   :meth:`steady_shared.params.sac.SACParams.sb3_resampling`);
+* ``normal``: ``sigma`` (0.1, the paper's TD3 and the Zoo's ``noise_std``), in [-1, 1] units;
 * ``ou``: ``sigma`` (0.2, as in the paper), ``theta`` (0.15) and ``dt`` (0.01), SB3's defaults;
 * ``param_noise``: ``sigma`` (initial std of the weight perturbation, 0.2), ``desired_action_stddev``
   (0.2, the target distance in normalised action space), ``adoption_coefficient`` (1.01) and
@@ -55,6 +57,7 @@ STRATEGIES: dict[str, _Strategy] = {
     "gsde": _Strategy("sde_latent", {"sample_freq": 0}),
     "sde_obs": _Strategy("sde_obs", {"sample_freq": 0}),
     "gaussian": _Strategy("squashed_gaussian", {}),
+    "normal": _Strategy("squashed_gaussian", {"sigma": 0.1}),
     "ou": _Strategy("squashed_gaussian", {"sigma": 0.2, "theta": 0.15, "dt": 0.01}),
     "param_noise": _Strategy(
         "squashed_gaussian",

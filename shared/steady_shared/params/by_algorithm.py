@@ -10,18 +10,19 @@ from typing import Any
 from steady_shared.params.on_policy import A2CParams, PPOParams
 from steady_shared.params.run import ALGORITHMS
 from steady_shared.params.sac import SACParams
+from steady_shared.params.td3 import TD3Params
 from steady_shared.params.zoo_values import HyperparamError
 
 __all__ = ["ALGORITHMS", "from_zoo", "params_class", "parse_for"]
 
-Params = SACParams | PPOParams | A2CParams
-ParamsClass = type[SACParams] | type[PPOParams] | type[A2CParams]
-_CLASSES: dict[str, ParamsClass] = {"sac": SACParams, "ppo": PPOParams, "a2c": A2CParams}
+Params = SACParams | TD3Params | PPOParams | A2CParams
+ParamsClass = type[SACParams] | type[TD3Params] | type[PPOParams] | type[A2CParams]
+_CLASSES: dict[str, ParamsClass] = {"sac": SACParams, "td3": TD3Params, "ppo": PPOParams, "a2c": A2CParams}
 """The declaration of each of the run options' ALGORITHMS (steady_shared.params.run)."""
 
 
 def params_class(algorithm: str) -> ParamsClass:
-    """The declaration of `algorithm` ("sac", "ppo" or "a2c"); HyperparamError naming it otherwise."""
+    """The declaration of `algorithm` ("sac", "td3", "ppo" or "a2c"); HyperparamError naming it otherwise."""
     cls = _CLASSES.get(algorithm) if isinstance(algorithm, str) else None
     if cls is None:
         raise HyperparamError("algorithm", f"expected one of {', '.join(ALGORITHMS)}, got {algorithm!r}")

@@ -49,8 +49,8 @@ __all__ = [
     "run_values",
 ]
 
-ALGORITHMS = ("sac", "ppo", "a2c")
-"""What a run trains: SAC off-policy, or PPO / A2C over synchronous rollouts of its workers."""
+ALGORITHMS = ("sac", "td3", "ppo", "a2c")
+"""What a run trains: SAC or TD3 off-policy, or PPO / A2C over synchronous rollouts of its workers."""
 ON_POLICY = ("ppo", "a2c")
 """Algorithms trained over synchronous rollouts of every worker (the on-policy options apply)."""
 TrainMode = Literal["ratio", "episodic"]
@@ -174,8 +174,9 @@ RUN_OPTIONS: tuple[RunOption, ...] = (
         "algorithm",
         str,
         "sac",
-        "The algorithm: sac, or ppo / a2c, which train over synchronous rollouts of every worker "
-        "(n_steps each with one weights version).",
+        "The algorithm: sac or td3 (off-policy; td3 with use_sde is the paper's TD3 + gSDE), or ppo / "
+        "a2c, which train over synchronous rollouts of every worker (n_steps each with one weights "
+        "version).",
         choices=ALGORITHMS,
         api="algorithm",
         flags={"learner": Flag("--algo"), "launcher": Flag("--algo")},

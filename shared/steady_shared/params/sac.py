@@ -77,7 +77,7 @@ ALWAYS_REFUSED: dict[str, str] = {
 NOT_APPLICABLE: dict[str, str] = {
     **ALWAYS_REFUSED,
     "n_envs": "each actor steps one environment: add actors (the run's workers) instead",
-    "noise_type": "action noise is an exploration strategy: choose ou or gaussian as the run's exploration",
+    "noise_type": "action noise is an exploration strategy: choose normal or ou as the run's exploration",
     "noise_std": "action noise is an exploration strategy: set the strategy's sigma",
     "action_noise": "action noise is an exploration strategy: choose it as the run's exploration",
     "replay_buffer_class": "the learner fills SB3's plain ReplayBuffer from the network (no HER buffer)",
@@ -302,11 +302,9 @@ class ZooParams:
 
 
 @dataclass(frozen=True)
-class SACParams(ZooParams):
-    """Hyperparameters of one SAC run, with the RL Zoo's names. Frozen: stored with the run."""
-
-    ALGORITHM: ClassVar[str] = "SAC"
-    REFUSED: ClassVar[Mapping[str, str]] = NOT_APPLICABLE
+class OffPolicyParams(ZooParams):
+    """What SAC and TD3 share (:class:`SACParams`, :class:`steady_shared.params.td3.TD3Params`): the
+    replay, the rollout and training schedule, gSDE, the budget. Frozen: stored with the run."""
 
     learning_rate: float | str = field(
         default=3e-4,
@@ -351,33 +349,13 @@ class SACParams(ZooParams):
             "Gradient steps after each rollout; -1: as many as env steps the rollout collected.",
         ),
     )
-    ent_coef: float | str = field(
-        default="auto",
-        metadata=about(
-            ent_coef,
-            "number >= 0, auto or auto_<x>",
-            "Entropy coefficient; auto: learned from 1.0, auto_<x>: learned from x.",
-        ),
-    )
-    target_update_interval: int = field(
-        default=1,
-        metadata=about(
-            integer(1, 10**6), "int >= 1", "Update the target critics every this many gradient steps."
-        ),
-    )
-    target_entropy: float | str = field(
-        default="auto",
-        metadata=about(
-            target_entropy, "number or auto", "Target entropy of a learned ent_coef; auto: -dim(A)."
-        ),
-    )
     use_sde: bool = field(
         default=False,
         metadata=about(
             boolean,
             "bool",
-            "Train a gSDE policy (SB3's default: false, Gaussian noise); without an --exploration, true "
-            "explores with gsde and false with gaussian (a given value must agree with the strategy).",
+            "Train a gSDE policy (SB3's default: false); without an --exploration, true explores with "
+            "gsde and false with the algorithm's own noise (a given value must agree with the strategy).",
         ),
     )
     sde_sample_freq: int = field(
@@ -417,6 +395,35 @@ class SACParams(ZooParams):
         if not strategy.use_sde or strategy.sample_freq != -1 or unit != "step":
             return strategy
         return Exploration.parse(strategy.name, {**strategy.params, "sample_freq": every})
+
+
+@dataclass(frozen=True)
+class SACParams(OffPolicyParams):
+    """Hyperparameters of one SAC run, with the RL Zoo's names. Frozen: stored with the run."""
+
+    ALGORITHM: ClassVar[str] = "SAC"
+    REFUSED: ClassVar[Mapping[str, str]] = NOT_APPLICABLE
+
+    ent_coef: float | str = field(
+        default="auto",
+        metadata=about(
+            ent_coef,
+            "number >= 0, auto or auto_<x>",
+            "Entropy coefficient; auto: learned from 1.0, auto_<x>: learned from x.",
+        ),
+    )
+    target_update_interval: int = field(
+        default=1,
+        metadata=about(
+            integer(1, 10**6), "int >= 1", "Update the target critics every this many gradient steps."
+        ),
+    )
+    target_entropy: float | str = field(
+        default="auto",
+        metadata=about(
+            target_entropy, "number or auto", "Target entropy of a learned ent_coef; auto: -dim(A)."
+        ),
+    )
 
 
 def known_keys() -> tuple[str, ...]:

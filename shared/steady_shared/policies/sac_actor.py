@@ -10,6 +10,9 @@ The computation is exactly SB3's, in float32 like SB3 itself:
   ``clip_mean == 0``);
 * noisy action ``tanh(mu + latent @ theta)`` with the gSDE exploration matrix ``theta``,
   deterministic action ``tanh(mu)``;
+* TD3's actor (``steady_learner.td3``) is the same network without ``log_std`` (``deterministic``),
+  and the paper's TD3 + gSDE adds the noise after the squashing: ``clip(tanh(mu) + latent @ theta,
+  -1, 1)`` (``additive_sde``);
 * rescaled to the env's bounds like ``BasePolicy.unscale_action``:
   ``low + 0.5 * (a + 1) * (high - low)``.
 
@@ -53,8 +56,18 @@ __all__ = [
 #: Action distributions of the SAC actors the numpy policy reproduces:
 #: ``sde_latent``: gSDE, the noise is ``latent @ theta`` (``SAC(use_sde=True)``, the default);
 #: ``sde_obs``: the original SDE, the noise is ``obs @ theta`` (``steady_learner.sac.sde_obs``);
-#: ``squashed_gaussian``: SAC's unstructured ``tanh(mu + std(s) * eps)`` (``SAC(use_sde=False)``).
-DISTRIBUTIONS: tuple[str, ...] = ("sde_latent", "sde_obs", "squashed_gaussian")
+#: ``squashed_gaussian``: SAC's unstructured ``tanh(mu + std(s) * eps)`` (``SAC(use_sde=False)``);
+#: ``deterministic``: TD3's ``tanh(mu)``, explored with action noise on the robot;
+#: ``additive_sde``: the paper's TD3 + gSDE, ``clip(tanh(mu) + latent @ theta, -1, 1)``.
+DISTRIBUTIONS: tuple[str, ...] = (
+    "sde_latent",
+    "sde_obs",
+    "squashed_gaussian",
+    "deterministic",
+    "additive_sde",
+)
+SDE_DISTRIBUTIONS: tuple[str, ...] = ("sde_latent", "sde_obs", "additive_sde")
+"""The distributions with a ``log_std`` parameter and an exploration matrix."""
 
 #: SB3's clamp on the state-dependent log std of the unstructured (``use_sde=False``) SAC actor.
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
@@ -131,6 +144,7 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
         """Validate and load the arrays; prefer the equivalent :meth:`from_arrays`."""
         super().__init__(arrays, config, action_low, action_high)
         self._noise_from_obs = config.distribution == "sde_obs"
+        self._noise_after_tanh = config.distribution == "additive_sde"
         if config.clip_mean > 0.0:
             self._clip_val = np.float32(config.clip_mean)
         self._hidden = self._layers("latent", len(config.net_arch))
@@ -149,8 +163,9 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
     def _expected_names(self, config: PolicyConfig) -> list[str]:
         names = [f"latent.{i}.{p}" for i in range(len(config.net_arch)) for p in ("weight", "bias")]
         names += ["mu.weight", "mu.bias"]
-        gaussian = config.distribution == "squashed_gaussian"
-        return [*names, *(["log_std.weight", "log_std.bias"] if gaussian else ["log_std"])]
+        if config.distribution == "squashed_gaussian":
+            return [*names, "log_std.weight", "log_std.bias"]
+        return [*names, "log_std"] if config.distribution in SDE_DISTRIBUTIONS else names
 
     def _architecture(self, config: PolicyConfig) -> str:
         return f"net_arch {list(config.net_arch)}"
@@ -169,6 +184,10 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
         if config.distribution == "squashed_gaussian":
             check_shape(arrs, "log_std.weight", (action_dim, latent_dim))
             check_shape(arrs, "log_std.bias", (action_dim,))
+            self._noise_dim = 0
+            self._log_std = np.zeros((0, 1), dtype=np.float32)
+            return
+        if config.distribution == "deterministic":
             self._noise_dim = 0
             self._log_std = np.zeros((0, 1), dtype=np.float32)
             return
@@ -214,7 +233,10 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
 
     def _squash_rescale(self, pre_tanh: np.ndarray) -> np.ndarray:
         np.tanh(pre_tanh, out=pre_tanh)
-        action = self._rescale(pre_tanh)
+        return self._checked(self._rescale(pre_tanh))
+
+    @staticmethod
+    def _checked(action: np.ndarray) -> np.ndarray:
         if not np.isfinite(action).all():
             raise ValueError("policy produced a non-finite action (non-finite exploration matrix?).")
         return action
@@ -249,13 +271,23 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
         if x.ndim == 1:
             h = self._latent_single(x)
             mu = self._mean(h, self._mu_buf)
-            if theta is not None:
-                mu += np.dot(x if self._noise_from_obs else h, theta, out=self._noise_buf)
+            noise = (
+                None
+                if theta is None
+                else np.dot(x if self._noise_from_obs else h, theta, out=self._noise_buf)
+            )
         else:
             h = self._mlp(x, self._hidden)
             mu = self._mean(h)
-            if theta is not None:
-                mu += (x if self._noise_from_obs else h) @ theta
+            noise = None if theta is None else (x if self._noise_from_obs else h) @ theta
+        if self._noise_after_tanh:  # TD3 + gSDE: the noise is added to the squashed action, then clipped
+            np.tanh(mu, out=mu)
+            if noise is not None:
+                mu += noise
+                np.clip(mu, -1.0, 1.0, out=mu)
+            return self._checked(self._rescale(mu))
+        if noise is not None:
+            mu += noise
         return self._squash_rescale(mu)
 
     def mean_std(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

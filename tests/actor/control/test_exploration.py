@@ -9,6 +9,7 @@ from steady_actor.control.explorers import (
     GSDEExplorer,
     LowPassExplorer,
     NoNoiseExplorer,
+    NormalExplorer,
     OUExplorer,
     ParamNoiseExplorer,
     make_explorer,
@@ -106,6 +107,27 @@ def test_unstructured_noise_is_uncorrelated_step_to_step() -> None:
     for dim in range(2):
         assert abs(lag_correlation(actions[:, dim], 1)) < bound
         assert actions[:, dim].std() > 0.1
+
+
+@pytest.mark.parametrize("distribution", ["squashed_gaussian", "deterministic"])
+def test_normal_action_noise_is_sb3s_on_the_deterministic_action(distribution: str) -> None:
+    """SB3's NormalActionNoise: sigma * N(0, 1) added to tanh(mu(s)) in [-1, 1], drawn afresh every step
+    (SAC's and TD3's deterministic actor alike), clipped to the bounds."""
+    pi = policy("squashed_gaussian")
+    if distribution == "deterministic":  # TD3's actor: the same network without a std head
+        arrays = {k: v for k, v in pi.arrays.items() if not k.startswith("log_std")}
+        config = PolicyConfig("tanh", 0.0, False, True, [8], distribution)
+        pi = SACActorPolicy.from_arrays(arrays, config, LOW, HIGH)
+    normal = explorer("normal", sigma=0.1)
+    assert isinstance(normal, NormalExplorer)
+    obs = np.zeros(3, np.float32)
+    noise = normalised(np.array([normal.action(pi, obs, s) for s in range(20000)])) - normalised(pi.act(obs))
+    assert noise.std(axis=0) == pytest.approx([0.1, 0.1], rel=0.03)
+    assert np.abs(noise.mean(axis=0)).max() < 4 * 0.1 / np.sqrt(len(noise))
+    assert abs(lag_correlation(noise[:, 0], 1)) < 4.0 / np.sqrt(len(noise))
+    wide = explorer("normal", sigma=5.0)
+    actions = np.array([wide.action(pi, obs, s) for s in range(200)])
+    assert (actions >= LOW).all() and (actions <= HIGH).all()
 
 
 def test_ou_noise_has_the_autocorrelation_its_parameters_predict() -> None:

@@ -125,7 +125,7 @@ def test_load_params_for_dispatches_and_names_what_is_wrong(tmp_path: Path) -> N
     assert type(load_params_for("sac", None, ["gamma=0.9"])) is SACParams
     with pytest.raises(ParamsError, match="n_envs: cannot be set here"):
         load_params_for("sac", str(path), [], "Pendulum-v1")
-    with pytest.raises(ParamsError, match="algorithm: expected one of sac, ppo, a2c, got 'dqn'"):
+    with pytest.raises(ParamsError, match="algorithm: expected one of sac, td3, ppo, a2c, got 'dqn'"):
         load_params_for("dqn", str(path), [], "Pendulum-v1")
     with pytest.raises(ParamsError, match="has no entry 'Hopper-v4'"):
         load_params_for("ppo", str(path), [], "Hopper-v4")

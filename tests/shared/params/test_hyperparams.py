@@ -220,8 +220,8 @@ CONFIGS = sorted([*ROOT.glob("configs/*.yml"), *ROOT.glob("bench/**/*.yml")])
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_entry_of_every_config_here_loads(path: Path) -> None:
-    """Files named ppo*/a2c* hold PPO/A2C entries (steady-local --algo); every other one SAC's."""
-    algorithm = next((name for name in ("ppo", "a2c") if path.stem.startswith(name)), "sac")
+    """Files named ppo*/a2c*/td3* hold PPO/A2C/TD3 entries (steady-local --algo); every other one SAC's."""
+    algorithm = next((name for name in ("ppo", "a2c", "td3") if path.stem.startswith(name)), "sac")
     entries = zoo_entries(path)
     for name, _ in entries:
         params = params_class(algorithm).from_zoo(load_raw(path, [], name))

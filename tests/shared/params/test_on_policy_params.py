@@ -22,6 +22,7 @@ from steady_shared.params.on_policy import (
     PPOParams,
 )
 from steady_shared.params.sac import HyperparamError, SACParams
+from steady_shared.params.td3 import TD3Params
 from steady_shared.params.zoo_file import load_raw, load_yaml
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -356,8 +357,8 @@ def test_normalize_takes_the_entrys_gamma_as_the_zoo_does() -> None:
 
 
 def test_dispatch_by_algorithm() -> None:
-    assert ALGORITHMS == ("sac", "ppo", "a2c")
-    assert [params_class(a) for a in ALGORITHMS] == [SACParams, PPOParams, A2CParams]
+    assert ALGORITHMS == ("sac", "td3", "ppo", "a2c")
+    assert [params_class(a) for a in ALGORITHMS] == [SACParams, TD3Params, PPOParams, A2CParams]
     assert parse_for("ppo", {"n_envs": 4.0, "clip_range": "lin_0.1"}) == {
         "n_envs": 4,
         "clip_range": "lin_0.1",
@@ -372,7 +373,7 @@ def test_dispatch_by_algorithm() -> None:
     for bad in bads:
         with pytest.raises(HyperparamError) as caught:
             params_class(bad)
-        assert caught.value.key == "algorithm" and "sac, ppo, a2c" in str(caught.value)
+        assert caught.value.key == "algorithm" and "sac, td3, ppo, a2c" in str(caught.value)
 
 
 @pytest.mark.parametrize("algorithm", ["ppo", "a2c"])

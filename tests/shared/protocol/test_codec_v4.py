@@ -153,7 +153,7 @@ def test_a_ppo_reply_is_version_4_which_a_version_3_decoder_refuses(monkeypatch:
         (
             "algorithm",
             "dqn",
-            "hello_reply.algorithm: unknown algorithm 'dqn' (allowed: ['a2c', 'ppo', 'sac'])",
+            "hello_reply.algorithm: unknown algorithm 'dqn' (allowed: ['a2c', 'ppo', 'sac', 'td3'])",
         ),
         ("algorithm", "PPO", "hello_reply.algorithm: unknown algorithm 'PPO'"),
         ("algorithm", "", "hello_reply.algorithm: unknown algorithm ''"),

@@ -129,6 +129,22 @@ class GaussianExplorer(Explorer):
         return policy.gaussian_action(obs, eps)
 
 
+class NormalExplorer(Explorer):
+    """Gaussian action noise on the deterministic action (SB3's NormalActionNoise, TD3's usual
+    exploration): ``clip(tanh(mu(s)) + sigma * eps, -1, 1)`` in [-1, 1], a fresh eps every step."""
+
+    name = "normal"
+
+    def __init__(self, low: np.ndarray, high: np.ndarray, seed: int, *, sigma: float) -> None:
+        super().__init__(low, high, seed)
+        self.sigma = np.float32(sigma)
+
+    def action(self, policy: SACActorPolicy, obs: np.ndarray, step: int) -> np.ndarray:
+        eps = self._rng.standard_normal(self.action_dim, dtype=np.float32)
+        self.resamples += 1
+        return self.unnormalise(self.normalise(policy.act(obs)) + self.sigma * eps)
+
+
 class OUExplorer(Explorer):
     """Ornstein-Uhlenbeck noise on the deterministic action, in [-1, 1], reset to 0 every episode."""
 
@@ -280,6 +296,8 @@ def make_explorer(
         return GSDEExplorer(low, high, seed, sample_freq=exploration.sample_freq, name=exploration.name)
     if exploration.name == "gaussian":
         return GaussianExplorer(low, high, seed)
+    if exploration.name == "normal":
+        return NormalExplorer(low, high, seed, sigma=float(p["sigma"]))
     if exploration.name == "ou":
         return OUExplorer(
             low, high, seed, sigma=float(p["sigma"]), theta=float(p["theta"]), dt=float(p["dt"])

@@ -18,7 +18,8 @@ import torch.nn as nn
 from steady_shared.exploration.strategies import Exploration
 from steady_shared.params.by_algorithm import from_zoo, parse_for
 from steady_shared.params.on_policy import A2CParams, OnPolicyParams, PPOParams
-from steady_shared.params.sac import HyperparamError, SACParams
+from steady_shared.params.sac import HyperparamError, OffPolicyParams, SACParams
+from steady_shared.params.td3 import TD3Params
 from steady_shared.params.zoo_file import load_raw
 
 __all__ = [
@@ -66,9 +67,8 @@ def sb3_policy_kwargs(typed: dict[str, Any]) -> dict[str, Any]:
     return kwargs
 
 
-def _sac_kwargs(params: SACParams, exploration: Exploration | None) -> dict[str, Any]:
-    use_sde = exploration.use_sde if exploration is not None else params.use_sde
-    freq = exploration.sample_freq if exploration is not None and use_sde else params.sde_sample_freq
+def _off_policy_kwargs(params: OffPolicyParams) -> dict[str, Any]:
+    """What SAC's and TD3's constructors share: the replay and the training schedule."""
     return {
         "learning_rate": sb3_schedule(params.learning_rate),
         "buffer_size": params.buffer_size,
@@ -78,6 +78,14 @@ def _sac_kwargs(params: SACParams, exploration: Exploration | None) -> dict[str,
         "gamma": params.gamma,
         "train_freq": params.train_every(),
         "gradient_steps": params.gradient_steps,
+    }
+
+
+def _sac_kwargs(params: SACParams, exploration: Exploration | None) -> dict[str, Any]:
+    use_sde = exploration.use_sde if exploration is not None else params.use_sde
+    freq = exploration.sample_freq if exploration is not None and use_sde else params.sde_sample_freq
+    return {
+        **_off_policy_kwargs(params),
         "ent_coef": params.ent_coef,
         "target_update_interval": params.target_update_interval,
         "target_entropy": params.target_entropy,
@@ -85,6 +93,21 @@ def _sac_kwargs(params: SACParams, exploration: Exploration | None) -> dict[str,
         "sde_sample_freq": freq if use_sde else -1,
         "use_sde_at_warmup": params.use_sde_at_warmup and use_sde,
         "policy_kwargs": sb3_policy_kwargs(params.policy_kwargs),
+    }
+
+
+def _td3_kwargs(params: TD3Params) -> dict[str, Any]:
+    """TD3's own keys; the gSDE ones go to the policy (`steady_learner.td3.policy.GSDETD3Policy`)."""
+    return {
+        **_off_policy_kwargs(params),
+        "policy_delay": params.policy_delay,
+        "target_policy_noise": params.target_policy_noise,
+        "target_noise_clip": params.target_noise_clip,
+        "policy_kwargs": {
+            **sb3_policy_kwargs(params.policy_kwargs),
+            "use_sde": params.use_sde,
+            "lr_sde": params.lr_sde,
+        },
     }
 
 
@@ -106,7 +129,7 @@ def _on_policy_kwargs(params: OnPolicyParams) -> dict[str, Any]:
 
 
 def sb3_kwargs(
-    params: SACParams | PPOParams | A2CParams, exploration: Exploration | None = None
+    params: SACParams | TD3Params | PPOParams | A2CParams, exploration: Exploration | None = None
 ) -> dict[str, Any]:
     """Keyword arguments for the SB3 class of `params`' algorithm, `stable_baselines3.SAC`, `PPO` or
     `A2C` (everything but policy and env).
@@ -117,6 +140,8 @@ def sb3_kwargs(
     `exploration` there is a ValueError."""
     if isinstance(params, SACParams):
         return _sac_kwargs(params, exploration)
+    if isinstance(params, TD3Params):
+        return _td3_kwargs(params)  # the strategy follows the params (checked by the learner)
     if exploration is not None:
         raise ValueError(
             f"{type(params).__name__}: PPO and A2C take use_sde and sde_sample_freq from their "
@@ -138,15 +163,19 @@ def sb3_kwargs(
 
 def load_params_for(
     algorithm: str, path: str | None, overrides: list[str], env_id: str | None = None
-) -> SACParams | PPOParams | A2CParams:
-    """`algorithm`'s params ("sac", "ppo" or "a2c") from a YAML file (a bare mapping or a Zoo file keyed
+) -> SACParams | TD3Params | PPOParams | A2CParams:
+    """`algorithm`'s params ("sac", "td3", "ppo" or "a2c") from a YAML file (a bare mapping or a Zoo file
+    keyed
     by env id) with `key=value` overrides on top; HyperparamError naming the first bad key."""
     return from_zoo(algorithm, load_raw(path, overrides, env_id))
 
 
-def load_given(path: str | None, overrides: list[str], env_id: str | None = None) -> dict[str, Any]:
-    """The hyperparameters a YAML file entry and `key=value` overrides give, typed and checked."""
-    return parse_for("sac", load_raw(path, overrides, env_id))
+def load_given(
+    path: str | None, overrides: list[str], env_id: str | None = None, algorithm: str = "sac"
+) -> dict[str, Any]:
+    """The hyperparameters a YAML file entry and `key=value` overrides give, typed and checked as
+    `algorithm`'s."""
+    return parse_for(algorithm, load_raw(path, overrides, env_id))
 
 
 def load_params(path: str | None, overrides: list[str], env_id: str | None = None) -> SACParams:

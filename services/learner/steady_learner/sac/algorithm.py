@@ -10,9 +10,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from stable_baselines3 import SAC
+from stable_baselines3 import SAC, TD3
 from steady_shared.exploration.strategies import Exploration
-from steady_shared.params.sac import SACParams
+from steady_shared.params.sac import OffPolicyParams, SACParams
+from steady_shared.policies.sac_actor import PolicyConfig
 from steady_shared.protocol.messages import BoxSpace, TransitionBatch
 
 from steady_learner import checkpoint
@@ -31,19 +32,22 @@ log = logging.getLogger(__name__)
 
 
 class SACAlgorithm(Algorithm):
-    """SB3's SAC trained on transitions streamed by the actors."""
+    """SB3's SAC trained on transitions streamed by the actors (the base of `steady_learner.td3`'s TD3:
+    the model hooks `_new_model`, `_load_model` and `_export_actor` are what differ)."""
 
     name = "sac"
+    model_class: type[SAC] | type[TD3] = SAC
+    """The SB3 class the checkpoints hold."""
     grants_credit = True
     actions_in_space = True
 
-    def __init__(self, settings: LearnerSettings, params: SACParams, exploration: Exploration) -> None:
+    def __init__(self, settings: LearnerSettings, params: OffPolicyParams, exploration: Exploration) -> None:
         super().__init__()
         self.settings = settings
         self.params = params
         self.exploration = exploration
         self.schedule = UpdateSchedule.for_run(params, settings.train_mode, settings.updates_per_step)
-        self._model: SAC | None = None
+        self._model: SAC | TD3 | None = None
         self._normalization: RunningNormalization | None = None
         """The running statistics of ``normalize`` (None when off)."""
         self._action_space: BoxSpace | None = None
@@ -64,7 +68,7 @@ class SACAlgorithm(Algorithm):
 
     # -- what the run is -------------------------------------------------------------------------
     @property
-    def model(self) -> SAC | None:
+    def model(self) -> SAC | TD3 | None:
         return self._model
 
     @property
@@ -88,8 +92,9 @@ class SACAlgorithm(Algorithm):
         }
 
     # -- model -----------------------------------------------------------------------------------
-    def build(self, observation_space: BoxSpace, action_space: BoxSpace) -> None:
-        self._model = build_sac(
+    def _new_model(self, observation_space: BoxSpace, action_space: BoxSpace) -> SAC | TD3:
+        assert isinstance(self.params, SACParams)
+        return build_sac(
             self.params,
             self.exploration,
             observation_space,
@@ -98,15 +103,30 @@ class SACAlgorithm(Algorithm):
             tensorboard_log=None,
             device=self.settings.device,
         )
+
+    def _load_model(self, path: Path, observation_space: BoxSpace, action_space: BoxSpace) -> SAC | TD3:
+        return load_sac(path, observation_space, action_space, device=self.settings.device)
+
+    def _export_actor(self) -> tuple[dict[str, np.ndarray], PolicyConfig]:
+        assert isinstance(self._model, SAC)
+        return export_actor(self._model)
+
+    def build(self, observation_space: BoxSpace, action_space: BoxSpace) -> None:
+        self._model = self._new_model(observation_space, action_space)
         self._action_space = action_space
         self._normalization = from_spec(self.params.normalize, observation_space.shape)
         if self._normalization is not None:
             self._normalization.install(self._model)  # SAC.train samples the raw buffer through it
         prepare_model(self._model, self.params.n_timesteps, self.settings.run_dir)
-        log.info("built SAC for observation %s, action %s", observation_space.shape, action_space.shape)
+        log.info(
+            "built %s for observation %s, action %s",
+            self.name.upper(),
+            observation_space.shape,
+            action_space.shape,
+        )
 
     def saved_spaces(self, directory: Path) -> tuple[BoxSpace, BoxSpace]:
-        return model_spaces(directory / checkpoint.MODEL)
+        return model_spaces(directory / checkpoint.MODEL, self.model_class)
 
     def restore(
         self,
@@ -116,9 +136,7 @@ class SACAlgorithm(Algorithm):
         state: dict[str, Any],
         num_timesteps: int,
     ) -> None:
-        model = load_sac(
-            directory / checkpoint.MODEL, observation_space, action_space, device=self.settings.device
-        )
+        model = self._load_model(directory / checkpoint.MODEL, observation_space, action_space)
         checkpoint.restore_buffer(directory, model)
         self._num_timesteps = num_timesteps
         model.num_timesteps = num_timesteps
@@ -216,7 +234,7 @@ class SACAlgorithm(Algorithm):
         self._updates_since_publish += steps
         return True
 
-    def _training_guard(self, model: SAC) -> TrainingGuard:
+    def _training_guard(self, model: SAC | TD3) -> TrainingGuard:
         """The guard of this model, with a fresh snapshot after each publish: the state it restores is
         one the actors already have."""
         if self._guard is None or self._guard.model is not model:
@@ -252,8 +270,7 @@ class SACAlgorithm(Algorithm):
         )
 
     def export(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        assert self._model is not None
-        arrays, config = export_actor(self._model)
+        arrays, config = self._export_actor()
         if self._normalization is None:
             return arrays, config.to_dict()
         self._normalization.freeze()  # the statistics this version's actors normalize with

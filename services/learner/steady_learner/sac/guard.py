@@ -16,7 +16,7 @@ import math
 from typing import Any
 
 import torch
-from stable_baselines3 import SAC
+from stable_baselines3 import SAC, TD3
 from steady_shared.ratelog import RateLimitedLog
 
 from steady_learner.common.torch_state import clone_state
@@ -28,9 +28,9 @@ LOSSES = ("train/actor_loss", "train/critic_loss", "train/ent_coef_loss", "train
 
 
 class TrainingGuard:
-    """Keeps the last good training state of one SAC model and restores it after a bad chunk."""
+    """Keeps the last good training state of one SAC (or TD3) model and restores it after a bad chunk."""
 
-    def __init__(self, model: SAC) -> None:
+    def __init__(self, model: SAC | TD3) -> None:
         self.model = model
         self.bad_chunks = 0
         """train() chunks whose result was thrown away (non-finite values, or torch raised)."""
@@ -42,9 +42,16 @@ class TrainingGuard:
 
     def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
         model = self.model
-        found = {"actor": model.actor.optimizer, "critic": model.critic.optimizer}
-        if model.ent_coef_optimizer is not None:
-            found["ent_coef"] = model.ent_coef_optimizer
+        found: dict[str, torch.optim.Optimizer] = {
+            "actor": model.actor.optimizer,
+            "critic": model.critic.optimizer,
+        }
+        for name, optimizer in (
+            ("ent_coef", getattr(model, "ent_coef_optimizer", None)),  # SAC's learned entropy coefficient
+            ("sde", getattr(model.policy, "sde_optimizer", None)),  # TD3 + gSDE's exploration std
+        ):
+            if isinstance(optimizer, torch.optim.Optimizer):
+                found[name] = optimizer
         return found
 
     def _tensors(self) -> list[torch.Tensor]:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import gymnasium as gym
 from stable_baselines3 import SAC
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from steady_shared.exploration.strategies import Exploration
 from steady_shared.params.sac import SACParams
 from steady_shared.protocol.messages import BoxSpace
@@ -46,9 +47,10 @@ def load_sac(path: Path, observation_space: BoxSpace, action_space: BoxSpace, *,
     return SAC.load(path, env=spaces_env(observation_space, action_space), device=device)
 
 
-def model_spaces(path: Path) -> tuple[BoxSpace, BoxSpace]:
-    """The observation and action spaces stored in a checkpoint, without building the model."""
-    model = SAC.load(path, device="cpu")
+def model_spaces(path: Path, cls: type[OffPolicyAlgorithm] = SAC) -> tuple[BoxSpace, BoxSpace]:
+    """The observation and action spaces stored in a checkpoint of a `cls` model (SAC, TD3),
+    without building the model."""
+    model = cls.load(path, device="cpu")
     obs, act = model.observation_space, model.action_space
     if not isinstance(obs, gym.spaces.Box) or not isinstance(act, gym.spaces.Box):
         raise ValueError(f"{path}: only Box observation and action spaces are supported")

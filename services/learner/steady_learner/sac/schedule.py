@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from steady_shared.params.sac import SACParams
+from steady_shared.params.sac import OffPolicyParams
 
 
 @dataclass
@@ -55,7 +55,9 @@ class UpdateSchedule:
     flushed: bool = False
 
     @classmethod
-    def for_run(cls, params: SACParams, mode: str, updates_per_step: float | None = None) -> UpdateSchedule:
+    def for_run(
+        cls, params: OffPolicyParams, mode: str, updates_per_step: float | None = None
+    ) -> UpdateSchedule:
         """The schedule of a run's hyperparameters (and the learner's --updates-per-step, if given)."""
         n, unit = params.train_every()
         return cls(
