@@ -4,6 +4,7 @@ wherever an id is taken, and a response carrying a token says `Cache-Control: no
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import httpx
@@ -35,12 +36,18 @@ def test_checkpoint_download_refuses_links_and_paths_outside_the_run(
     secret.write_bytes(b"outside the run folder")
     (folder / "leak.zip").symlink_to(secret)
     (folder / "db.zip").symlink_to(api.db_path)
+    os.link(secret, folder / "hard.zip")  # a hard link: a regular file inside, the data outside
     base = f"/api/v1/runs/{run['id']}/checkpoints"
 
     assert [c["name"] for c in admin.get(base).json()] == ["model.zip"]
-    assert admin.get(f"{base}/model.zip").content == b"PK real checkpoint"
-    for name in ("leak.zip", "db.zip", "..%2F..%2Fapi.db", "%2E%2E"):
+    served = admin.get(f"{base}/model.zip")
+    assert served.content == b"PK real checkpoint" and served.headers["content-length"] == "18"
+    assert served.headers["content-type"] == "application/zip"
+    assert f'filename="{run["id"]}-model.zip"' in served.headers["content-disposition"]
+    for name in ("leak.zip", "db.zip", "hard.zip", "..%2F..%2Fapi.db", "%2E%2E"):
         assert admin.get(f"{base}/{name}").status_code == 404, name
+    os.link(folder / "model.zip", tmp_path / "second-name.zip")  # the run's own file, linked from outside
+    assert admin.get(base).json() == [] and admin.get(f"{base}/model.zip").status_code == 404
 
     other = make_run(admin, name="linked-folder")  # the checkpoint folder itself a link elsewhere
     outside = tmp_path / "elsewhere"

@@ -4,12 +4,16 @@
 from __future__ import annotations
 
 import json
+import os
 import re
+import stat
+from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import BinaryIO
 
 from fastapi import APIRouter, HTTPException
-from fastapi.responses import FileResponse
+from fastapi.responses import StreamingResponse
 from steady_shared.params.normalize import VECNORMALIZE_FILE
 
 from steady_api.deps import DbDep, RunId, StaffDep, readable_run
@@ -19,14 +23,39 @@ router = APIRouter(prefix="/api/v1/runs/{run_id}/checkpoints", tags=["checkpoint
 
 ERRORS = responses(401, 403, 404)
 NAME = re.compile(r"^[A-Za-z0-9_.-]{1,200}\.zip$")
+CHUNK = 1 << 20
+"""Bytes per read while streaming a checkpoint."""
 
 
 def _inside(path: Path, root: Path) -> bool:
-    """`path` is a regular file, not a symbolic link, and really lies under `root` (resolved)."""
+    """`path` is a regular file with one link (a hard link can name a file anywhere on the volume),
+    not a symbolic link, and really lies under `root` (resolved)."""
     try:
-        return not path.is_symlink() and path.is_file() and path.resolve().is_relative_to(root)
+        info = path.lstat()
+        return stat.S_ISREG(info.st_mode) and info.st_nlink == 1 and path.resolve().is_relative_to(root)
     except OSError:
         return False
+
+
+def _opened(path: Path) -> tuple[BinaryIO, int] | None:
+    """The file opened without following a link at its last component, and its size, if what was
+    opened is still a regular file with one link (checked on the open descriptor, so a file swapped
+    after the listing's check is not served); None otherwise."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0))
+    except OSError:
+        return None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
+        os.close(fd)
+        return None
+    return os.fdopen(fd, "rb"), info.st_size
+
+
+def _chunks(handle: BinaryIO) -> Iterator[bytes]:
+    with handle:
+        while chunk := handle.read(CHUNK):
+            yield chunk
 
 
 def _checkpoints(run_dir: Path) -> dict[str, Path]:
@@ -64,15 +93,15 @@ def list_checkpoints(run_id: RunId, db: DbDep, principal: StaffDep) -> list[Chec
     out = []
     for name, path in _checkpoints(Path(run.run_dir)).items():
         try:
-            stat = path.stat()
+            info = path.stat()
         except OSError:
             continue
         out.append(
             CheckpointOut(
                 name=name,
-                size=stat.st_size,
+                size=info.st_size,
                 num_timesteps=_timesteps(path),
-                created_at=datetime.fromtimestamp(stat.st_mtime, UTC),
+                created_at=datetime.fromtimestamp(info.st_mtime, UTC),
             )
         )
     return out
@@ -80,7 +109,7 @@ def list_checkpoints(run_id: RunId, db: DbDep, principal: StaffDep) -> list[Chec
 
 @router.get(
     "/{name}",
-    response_class=FileResponse,
+    response_class=StreamingResponse,
     responses={
         **ERRORS,
         200: {
@@ -89,13 +118,19 @@ def list_checkpoints(run_id: RunId, db: DbDep, principal: StaffDep) -> list[Chec
         },
     },
 )
-def download_checkpoint(run_id: RunId, name: str, db: DbDep, principal: StaffDep) -> FileResponse:
+def download_checkpoint(run_id: RunId, name: str, db: DbDep, principal: StaffDep) -> StreamingResponse:
     """The SB3 zip (`SAC.load` opens it), or `vecnormalize.pkl` (`VecNormalize.load` opens it). Only
-    names listed by the checkpoint list are served: a symbolic link or a path leaving the run folder
-    is a 404."""
+    names listed by the checkpoint list are served, and only regular files with one link inside the
+    run folder: a symbolic link, a hard link or a path leaving the run folder is a 404."""
     run = readable_run(principal, db, run_id, robot_allowed=False)
     path = _checkpoints(Path(run.run_dir)).get(name)
-    if path is None or not _inside(path, Path(run.run_dir).resolve()):
+    opened = _opened(path) if path is not None and _inside(path, Path(run.run_dir).resolve()) else None
+    if opened is None:
         raise HTTPException(404, detail=f"run {run_id} has no checkpoint {name!r}")
+    handle, size = opened
     media = "application/octet-stream" if name == VECNORMALIZE_FILE else "application/zip"
-    return FileResponse(path, media_type=media, filename=f"{run_id}-{name}")
+    headers = {
+        "content-length": str(size),
+        "content-disposition": f'attachment; filename="{run_id}-{name}"',
+    }
+    return StreamingResponse(_chunks(handle), media_type=media, headers=headers)
