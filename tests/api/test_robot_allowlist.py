@@ -114,6 +114,16 @@ def test_a_code_running_assignment_is_refused_by_the_robot(fake_api: FakeApi, tm
         (["--env", "Pendulum-v1", "--summary=/x"], "the api may not set --summary"),
         (["--env", "Pendulum-v1", "--seed", "--summary-file=/x"], "not a value"),
         (["--env", "Pendulum-v1", "stray"], "unexpected argument 'stray'"),
+        # a registered id whose env is the one its kwargs name (shimmy imports it): never by default
+        (["--env", "GymV26Environment-v0"], "it makes whatever env its arguments name"),
+        (["--env", "GymV21Environment-v0"], "it makes whatever env its arguments name"),
+        (
+            ["--env", "Pendulum-v1", "--env-kwargs", '{"env_id": "os:system"}'],
+            "env_kwargs.env_id is 'os:system'",
+        ),
+        (["--env", "Pendulum-v1", "--env-kwargs", '{"a": [{"b": " m.x : Y "}]}'], "env_kwargs.a[0].b"),
+        (["--env", "Pendulum-v1", "--env-kwargs", "[1]"], "must be a JSON object"),
+        (["--env", "Pendulum-v1", "--env-kwargs", "{nope"], "not JSON"),
     ],
 )
 def test_the_registration_path_checks_every_flag(fake_api: FakeApi, extra: list[str], reason: str) -> None:
@@ -157,6 +167,18 @@ def test_the_api_refuses_the_same_runs_early(admin: httpx.Client) -> None:
         assert response.status_code == 422, response.text
         entry = response.json()["detail"][0]
         assert entry["loc"] == loc and "not allowed" in entry["msg"], entry
+    before = admin.get("/api/v1/runs").json()["total"]
+    code_paths: list[tuple[dict[str, Any], list[str | int], str]] = [
+        ({"env": "GymV26Environment-v0", "env_kwargs": {"env_id": "m:E"}}, ["body", "env"], "its arguments"),
+        ({"env_kwargs": {"env_id": "subprocess:Popen"}}, ["body", "env_kwargs"], "names code"),
+        ({"wrappers": ["history,x=__import__"]}, ["body", "wrappers", 0], "takes no key 'x'"),
+        ({"wrappers": ["continuity_penalty,weight=os"]}, ["body", "wrappers", 0], "weight"),
+    ]
+    for patch, loc, words in code_paths:
+        response = admin.post("/api/v1/runs", json={"name": "evil", "env": "Pendulum-v1", **patch})
+        assert response.status_code == 422, response.text
+        assert any(e["loc"] == loc and words in e["msg"] for e in response.json()["detail"]), response.text
+    assert admin.get("/api/v1/runs").json()["total"] == before  # nothing was created
     fine = make_run(admin, name="fine", wrappers=["history", "continuity_penalty,weight=0.5"])
     assert fine["state"] == "created"
 

@@ -5,7 +5,11 @@ An Assignment's argv is checked before anything in it is used:
 - only the flags in `FORWARDED_FLAGS` may come from the api (those `actor_argv` writes); any other
   flag (`--summary-file`, `--zenoh-config`, `--allow-*`, ...) or a stray argument is refused;
 - `--env`: a gymnasium id (no `module:` part: `gym.make` then only looks it up in the registry that
-  installed packages filled) is allowed; a `module:factory` only if this robot lists it;
+  installed packages filled) is allowed, except the ids whose entry point makes another env named in
+  its arguments (`LOADER_ENVS`: gymnasium's `GymV21Environment-v0` / `GymV26Environment-v0`, which with
+  shimmy installed import any module an `env_id` names); those and a `module:factory` only if this
+  robot lists them;
+- `--env-kwargs`: a JSON object; no string in it (at any depth) may name code as `module:attr` does;
 - `--env-import MODULE`: only modules this robot lists;
 - `--wrapper`: Steady's named wrappers (`history`, `continuity_penalty,weight=W`, `time_feature`)
   are allowed; a `module:Class` only if this robot lists it.
@@ -51,6 +55,12 @@ SWITCH_FLAGS = frozenset({"--sync-at-reset"})
 """Flags without a value that an Assignment may carry."""
 FORWARDED_FLAGS = VALUE_FLAGS | SWITCH_FLAGS
 GYM_ID = re.compile(r"[A-Za-z_][A-Za-z0-9_.\-/]*")
+CODE_PATH = re.compile(r"\s*[A-Za-z_][\w.]*\s*:\s*[A-Za-z_][\w.]*\s*")
+"""A string written as `module:attr` (gymnasium, shimmy and SB3 read such strings as code to import)."""
+LOADER_ENVS = frozenset({"GymV21Environment-v0", "GymV22Environment-v0", "GymV26Environment-v0"})
+"""Registered ids whose env is another env named in its kwargs (shimmy's gym compatibility envs)."""
+LOADER_ENTRY_POINTS = ("shimmy.",)
+"""Entry-point prefixes of registered envs that load other envs or modules by name."""
 ENV_PREFIX = "STEADY_ACTOR_ALLOW_"
 FILE_VARIABLE = "STEADY_ACTOR_ALLOW_FILE"
 
@@ -136,18 +146,64 @@ def forwarded(argv: list[str]) -> dict[str, list[str]]:
     return values
 
 
+def env_refusal(env: str) -> str | None:
+    """Why `env` needs a place on an allow-list (None: a gymnasium id that makes its own env)."""
+    if ":" in env:
+        return f"env factory {env!r}"
+    if not GYM_ID.fullmatch(env):
+        return f"env {env!r} (not a gymnasium id)"
+    if env in LOADER_ENVS or _loader_entry_point(env):
+        return f"env {env!r} (it makes whatever env its arguments name, a module to import)"
+    return None
+
+
+def check_env(env: str, allow: AllowList) -> None:
+    """A gymnasium id that makes its own env, or one this robot lists (a `module:factory`, a loader)."""
+    reason = None if env in allow.envs else env_refusal(env)
+    if reason is not None:
+        raise AssignmentRefused(
+            f"{reason} is not on this robot's allow-list "
+            "(add it on the robot: --allow-env, STEADY_ACTOR_ALLOW_ENVS or the allow-list file)"
+        )
+
+
+def _loader_entry_point(env: str) -> bool:
+    """The registered entry point of `env` (when gymnasium is importable here) loads envs by name."""
+    try:
+        from gymnasium.envs.registration import registry
+    except ImportError:  # pragma: no cover - the robot package depends on gymnasium
+        return False
+    spec = registry.get(env)
+    entry = getattr(spec, "entry_point", None)
+    return isinstance(entry, str) and entry.startswith(LOADER_ENTRY_POINTS)
+
+
+def check_env_kwargs(text: str) -> None:
+    """`--env-kwargs`: a JSON object in which no string, at any depth, names code (`module:attr`)."""
+    try:
+        kwargs = json.loads(text)
+    except ValueError as error:
+        raise AssignmentRefused(f"--env-kwargs is not JSON: {error}") from None
+    if not isinstance(kwargs, dict):
+        raise AssignmentRefused(f"--env-kwargs must be a JSON object, got {type(kwargs).__name__}")
+    pending: list[tuple[str, object]] = [("env_kwargs", kwargs)]
+    while pending:
+        where, value = pending.pop()
+        if isinstance(value, dict):
+            pending += [(f"{where}.{key}", item) for key, item in value.items()]
+        elif isinstance(value, list):
+            pending += [(f"{where}[{i}]", item) for i, item in enumerate(value)]
+        elif isinstance(value, str) and CODE_PATH.fullmatch(value):
+            raise AssignmentRefused(f"{where} is {value!r}, which names code (module:attr): refused")
+
+
 def check_assignment(argv: list[str], allow: AllowList) -> None:
     """Refuse (AssignmentRefused) an Assignment's argv that asks for anything this robot does not run."""
     values = forwarded(argv)
     for env in values.get("--env", []):
-        if ":" in env:
-            if env not in allow.envs:
-                raise AssignmentRefused(
-                    f"env factory {env!r} is not on this robot's allow-list "
-                    "(add it on the robot: --allow-env, STEADY_ACTOR_ALLOW_ENVS or the allow-list file)"
-                )
-        elif not GYM_ID.fullmatch(env):
-            raise AssignmentRefused(f"env {env!r} is not a gymnasium id")
+        check_env(env, allow)
+    for text in values.get("--env-kwargs", []):
+        check_env_kwargs(text)
     for module in values.get("--env-import", []):
         if module not in allow.imports:
             raise AssignmentRefused(

@@ -1,20 +1,26 @@
 """What a run may ask the robots to run, checked when the run is created (422 naming the field).
 
 The robot is the security boundary: every actor checks its assignment against its own allow-list
-(`steady_actor.allowlist`) and refuses what is not on it. This check only tells an operator early,
-with the same default: registered gymnasium ids and Steady's named wrappers are allowed; a
-`module:factory` env, an env import and a `module:Class` wrapper only when the api's settings list
-them (`STEADY_ALLOWED_ENV_FACTORIES`, `STEADY_ALLOWED_ENV_IMPORTS`, `STEADY_ALLOWED_WRAPPERS`).
+(`steady_actor.allowlist`) and refuses what is not on it. This check tells an operator early, with the
+robot's own rules (the same functions): registered gymnasium ids that make their own env and Steady's
+named wrappers (with keys their parser accepts) are allowed; no env kwarg may name code
+(`module:attr`); a `module:factory` env or loader env (`GymV26Environment-v0`, ...), an env import
+and a `module:Class` wrapper only when the api's settings list them (`STEADY_ALLOWED_ENV_FACTORIES`,
+`STEADY_ALLOWED_ENV_IMPORTS`, `STEADY_ALLOWED_WRAPPERS`).
 A run id must also be a safe folder name (never `.` or `..`): the api builds the run's folder from it.
 """
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 from typing import Any
 
 from fastapi.exceptions import RequestValidationError
+from steady_actor.allowlist import AssignmentRefused, check_env_kwargs, env_refusal
+from steady_actor.envs.errors import EnvSpecError
+from steady_actor.envs.wrappers import parse_wrapper_spec
 
 from steady_api.schemas import SAFE_ID
 from steady_api.settings import ApiSettings
@@ -32,15 +38,20 @@ def refusals(spec: RunSpec, settings: ApiSettings) -> list[dict[str, Any]]:
     errors = []
     if spec.run_id is not None and not _SAFE_ID.fullmatch(spec.run_id):
         errors.append(_error(("run_id",), "a run id must contain a character other than '.'", spec.run_id))
-    if ":" in spec.env and spec.env not in settings.allowed_env_factories:
+    reason = None if spec.env in settings.allowed_env_factories else env_refusal(spec.env)
+    if reason is not None:
         errors.append(
             _error(
                 ("env",),
-                f"env factory {spec.env!r} is not allowed: use a registered gymnasium id, or list it in "
-                "STEADY_ALLOWED_ENV_FACTORIES (each robot must allow it too: steady-actor --allow-env)",
+                f"{reason} is not allowed: use a registered gymnasium id that makes its own env, or list it "
+                "in STEADY_ALLOWED_ENV_FACTORIES (each robot must allow it too: steady-actor --allow-env)",
                 spec.env,
             )
         )
+    try:
+        check_env_kwargs(json.dumps(spec.env_kwargs))
+    except AssignmentRefused as error:
+        errors.append(_error(("env_kwargs",), str(error), spec.env_kwargs))
     for index, module in enumerate(spec.env_imports):
         if module not in settings.allowed_env_imports:
             errors.append(
@@ -52,7 +63,12 @@ def refusals(spec: RunSpec, settings: ApiSettings) -> list[dict[str, Any]]:
                 )
             )
     for index, wrapper in enumerate(spec.wrappers):
-        if ":" in wrapper and wrapper not in settings.allowed_wrappers:
+        if ":" not in wrapper:
+            try:
+                parse_wrapper_spec(wrapper)
+            except EnvSpecError as error:
+                errors.append(_error(("wrappers", index), str(error), wrapper))
+        elif wrapper not in settings.allowed_wrappers:
             errors.append(
                 _error(
                     ("wrappers", index),
