@@ -85,7 +85,8 @@ TD3_PAPER_GSDE = {
     "lr_sde": 1.5e-3,
     "policy_kwargs": "dict(net_arch=[400, 300], log_std_init=-3.62)",
 }
-"""The gSDE column of the paper's TD3 table, applied to its Bullet tasks (Pendulum: use_sde only)."""
+"""The gSDE column of the paper's TD3 table (its TD3 + gSDE trains every 64 steps, where the std's step
+and the matrix's redraw come once per rollout), applied to every env."""
 PAPER_SAC = {
     # table "results-bullet" of the paper: mean +- s.e. over 10 runs of 1e6 steps (return, C_train);
     # gsde is its gSDE-8 row, gaussian its "w/ unstructured" row
@@ -131,17 +132,11 @@ def run_entry(
     algo: str = "sac",
 ) -> dict[str, Any]:
     """The Zoo entry with the mode's and the strategy's overrides (SAC: use_sde true for gsde, false
-    for gaussian; TD3: TD3_PAPER_GSDE on the Bullet tasks or use_sde for gsde, TD3_NORMAL for normal),
+    for gaussian; TD3: TD3_PAPER_GSDE for gsde, TD3_NORMAL for normal),
     the budget and (if given) learning_starts applied."""
     entry = load_entry(env_id, ZOO_FILES[algo])
     if algo == "td3":
-        entry.update(
-            TD3_NORMAL
-            if strategy == "normal"
-            else TD3_PAPER_GSDE
-            if "Bullet" in env_id
-            else {"use_sde": True}
-        )
+        entry.update(TD3_NORMAL if strategy == "normal" else TD3_PAPER_GSDE)
     entry.update(mode_overrides(env_id, mode) if algo == "sac" else {})
     if algo == "sac":
         entry["use_sde"] = strategy == "gsde"

@@ -2,9 +2,9 @@
 # format. Pendulum-v1 is the Zoo's own (rl-baselines3-zoo, hyperparams/td3.yml) without its exploration
 # keys; the Bullet entries are the shared part of the paper's TD3 table (appendix, "TD3
 # Hyperparameters"). The exploration is each strategy's, added by bench/learning_parity.py --algo td3:
-# normal: noise_type normal, noise_std 0.1 (the Zoo's and the paper's); gsde: use_sde true, and on the
-# Bullet tasks the paper's gSDE column (learning_rate 6e-4, train_freq = gradient_steps = 64,
-# lr_sde 1.5e-3, log_std_init -3.62).
+# normal: noise_type normal, noise_std 0.1 (the Zoo's and the paper's); gsde: use_sde true with the
+# paper's gSDE column (learning_rate 6e-4, train_freq = gradient_steps = 64, lr_sde 1.5e-3,
+# log_std_init -3.62), on every env.
 
 Pendulum-v1:
   n_timesteps: 20000

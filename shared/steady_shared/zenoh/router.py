@@ -13,7 +13,7 @@ import os
 import zenoh
 
 from steady_shared.signals import stop_event
-from steady_shared.zenoh.session import ZenohSettings
+from steady_shared.zenoh.session import ZenohSettings, warn_if_exposed
 
 log = logging.getLogger("steady_router")
 
@@ -51,6 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(error))
     stop = stop_event()
     zenoh.init_log_from_env_or("warn")
+    warn_if_exposed(settings)
     session = zenoh.open(config)
     try:
         log.info(

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 from dataclasses import dataclass, field
 
 import zenoh
@@ -27,6 +28,12 @@ MODES = ("peer", "client", "router")
 
 PASSWORD_ENV = "STEADY_ZENOH_PASSWORD"
 
+PEER_DEFAULT_LISTEN = "tcp/127.0.0.1:0"
+"""Where a peer without --zenoh-listen listens: loopback, a free port (Zenoh's own default is every
+interface, tcp/[::]:0, which would expose an unsecured peer to the network)."""
+ROUTER_DEFAULT_LISTEN = "tcp/[::]:7447"
+"""Zenoh's default for a router without listen endpoints (steady-router's own default is
+tcp/0.0.0.0:7447)."""
 CLIENT_CONNECT_TIMEOUT_MS = 15_000
 """How long a client's `open` keeps trying its router (retrying as CLIENT_CONNECT_RETRY says)."""
 CLIENT_CONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 2000, "period_increase_factor": 2}
@@ -129,6 +136,20 @@ class ZenohSettings:
         connect["retry"] = connect.get("retry") or CLIENT_CONNECT_RETRY
         config.insert_json5("connect", json.dumps(connect))
 
+    def listening(self) -> tuple[str, ...]:
+        """The endpoints this session listens on: its own, else a peer's loopback default (Zenoh's own
+        would be every interface), a router's Zenoh default (every interface), none for a client."""
+        if self.listen:
+            return self.listen
+        return {"peer": (PEER_DEFAULT_LISTEN,), "router": (ROUTER_DEFAULT_LISTEN,)}.get(self.mode, ())
+
+    def exposed(self) -> list[str]:
+        """Endpoints listened on beyond loopback without security (none with a config file, which may
+        secure the links its own way)."""
+        if self.security is not None or self.config_file:
+            return []
+        return [endpoint for endpoint in self.listening() if not loopback(endpoint)]
+
     def endpoints(self, endpoints: tuple[str, ...]) -> list[str]:
         """`endpoints` as this session uses them: tcp/ becomes tls/ with security on."""
         if self.security is None:
@@ -140,8 +161,8 @@ class ZenohSettings:
         config = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
         config.insert_json5("mode", json.dumps(self.mode))
         config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
-        if self.listen:
-            config.insert_json5("listen/endpoints", json.dumps(self.endpoints(self.listen)))
+        if self.listen or (self.mode == "peer" and not self.config_file):
+            config.insert_json5("listen/endpoints", json.dumps(self.endpoints(self.listening())))
         if self.connect:
             config.insert_json5("connect/endpoints", json.dumps(self.endpoints(self.connect)))
             if self.mode == "client":
@@ -163,7 +184,37 @@ def open_session(settings: ZenohSettings) -> zenoh.Session:
     Zenoh's own warnings and errors (a link it closed, for one) go to stderr unless RUST_LOG says
     otherwise."""
     zenoh.init_log_from_env_or("warn")
+    warn_if_exposed(settings)
     return zenoh.open(settings.to_config())
+
+
+def loopback(endpoint: str) -> bool:
+    """`endpoint` (PROTO/HOST:PORT, or a unix socket) is reachable from this machine only."""
+    protocol, _, address = endpoint.partition("/")
+    if protocol.startswith("unix"):
+        return True
+    host = address.rsplit(":", 1)[0].strip("[]").split("#", 1)[0]
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
+_WARNED: set[str] = set()
+
+
+def warn_if_exposed(settings: ZenohSettings) -> None:
+    """One warning on stderr per exposed endpoint and process: without security anyone who reaches it
+    can read the run and drive its robots."""
+    for endpoint in settings.exposed():
+        if endpoint in _WARNED:
+            continue
+        _WARNED.add(endpoint)
+        print(
+            f"warning: zenoh listens on {endpoint} without --zenoh-security: anyone who reaches this port "
+            "can read the run's transitions and weights, publish weights and commands, and drive the "
+            "robots (no login, no encryption). Bind tcp/127.0.0.1 or use the secured deployment "
+            "(docs/deployment.md).",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
