@@ -1,24 +1,76 @@
 """A short SAC training run with Zenoh security on: a secured steady-router, and learner and actor
 as clients that each got one setting, STEADY_ZENOH_SECURITY (the actor's password from the api's
-hand-out variable, STEADY_ZENOH_PASSWORD)."""
+hand-out variable, STEADY_ZENOH_PASSWORD). Meanwhile another robot's legitimate login tries to act as
+the training robot through the hello (issue 15): refused, and the training robot's stream is untouched."""
 
 import shutil
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from steady_launcher.processes import start
+from steady_shared.protocol.codec import decode, encode
+from steady_shared.protocol.keys import Keys
+from steady_shared.protocol.messages import ActorHello, BoxSpace, HelloReply
 from steady_shared.zenoh.certs import generate
 from steady_shared.zenoh.security import parse_user_lines
+from steady_shared.zenoh.session import ZenohSettings, open_session
 
 from .conftest import Processes, endpoint, read_json, wait_exit
+
+OBS = BoxSpace.of(np.array([-1, -1, -8], np.float32), np.array([1, 1, 8], np.float32))  # Pendulum-v1
+ACT = BoxSpace.of(np.array([-2], np.float32), np.array([2], np.float32))
+
+
+def forged_hellos(router_endpoint: str, secrets: Path, password: str) -> list[list[HelloReply]]:
+    """worker-1's login says hello as worker-0 (a new incarnation) on worker-0's key and on its own:
+    the replies it gets (retried until the learner is up, for at most 60 s)."""
+    keys = Keys("test")
+    hello = ActorHello(
+        run_id="test",
+        actor_id="worker-0",
+        observation_space=OBS,
+        action_space=ACT,
+        control_hz=0.0,
+        exploration="auto",
+        sde_sample_freq=0,
+        seed=0,
+        incarnation=987654321,
+        resend_window=64,
+        protocol=5,
+    )
+    settings = ZenohSettings(
+        mode="client",
+        connect=(router_endpoint,),
+        security=str(secrets / "robot"),
+        user="worker-1",
+        password=password,
+    )
+    with open_session(settings) as session:
+        deadline = time.monotonic() + 60
+        while True:
+            replies = [
+                [
+                    decode(r.ok.payload.to_bytes(), expect=HelloReply)
+                    for r in session.get(key, payload=encode(hello), timeout=2.0)
+                    if r.ok
+                ]
+                for key in (keys.hello_from("worker-0"), keys.hello_from("worker-1"), keys.hello())
+            ]
+            if replies[1] or time.monotonic() > deadline:
+                return replies
+            time.sleep(0.5)
+
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="steady-certs needs openssl")
 
 
 def test_training_runs_with_zenoh_security_on(processes: Processes, tmp_path: Path) -> None:
     secrets = tmp_path / "secrets"
-    generate(secrets, robots=1, router_names=("127.0.0.1",))
-    password = parse_user_lines(secrets / "router" / "users.txt")["worker-0"]
+    generate(secrets, robots=2, router_names=("127.0.0.1",))
+    passwords = parse_user_lines(secrets / "router" / "users.txt")
+    password = passwords["worker-0"]
     logs, router_endpoint = tmp_path / "logs", endpoint(processes.port)
     router = start(
         "router",
@@ -52,9 +104,17 @@ def test_training_runs_with_zenoh_security_on(processes: Processes, tmp_path: Pa
         },
     )
     processes.children += [learner, actor]
+    on_own_key, on_victims_key, on_shared_key = forged_hellos(router_endpoint, secrets, passwords["worker-1"])
+    assert on_own_key == [] and on_shared_key == []  # the router lets worker-1 ask only its own key
+    assert len(on_victims_key) == 1 and not on_victims_key[0].accepted  # the learner: not its key's actor
+    assert "asked on 'worker-1'" in on_victims_key[0].reason
     assert wait_exit(learner, 120) == 0
     assert wait_exit(actor, 30) == 0
     summary = read_json(run_dir / "summary.json")
     assert summary["num_timesteps"] == 300
-    assert summary["counters"]["transport/transitions"] == read_json(tmp_path / "a0.json")["sent_transitions"]
+    counters = summary["counters"]
+    assert counters["transport/transitions"] == read_json(tmp_path / "a0.json")["sent_transitions"]
+    assert counters.get("transport/incarnations", 0) == 0  # worker-0's stream was never reset
+    assert counters.get("transport/stale_incarnation", 0) == 0
+    assert counters["transport/rejected/key_mismatch"] >= 1
     assert "secured by" in (logs / "router.log").read_text()

@@ -182,7 +182,8 @@ class Learner:
         self.inbox.seed_marks(
             {a: (int(s["incarnation"]), int(s["next_seq"])) for a, s in self.ingest.sequence_state().items()}
         )
-        hello = session.declare_queryable(keys.hello(), self.inbox.query_handler("hello"))
+        hello = session.declare_queryable(keys.hello(), self.inbox.query_handler("hello"))  # older actors
+        hello_own = session.declare_queryable(keys.hello_any(), self.inbox.query_handler("hello"))
         latest = session.declare_queryable(keys.weights_latest(), self.inbox.query_handler("weights"))
         alive = session.liveliness().declare_subscriber(
             keys.actors_alive_any(), self.presence.on_liveliness, history=True
@@ -213,7 +214,7 @@ class Learner:
             self._stop.set()
             inbox.join(timeout=5)
             token.undeclare()
-            for entity in (hello, latest, transitions, reports, commands, alive):
+            for entity in (hello, hello_own, latest, transitions, reports, commands, alive):
                 entity.undeclare()
             summary = self._finish(started)
         return summary

@@ -46,8 +46,31 @@ class Keys:
         return f"{ROOT}/{self.run_id}"
 
     def hello(self) -> str:
-        """``steady/{run}/learner/hello``: the learner's queryable; an actor gets it with an ActorHello."""
+        """``steady/{run}/learner/hello``: the learner's queryable for actors from before
+        :meth:`hello_from` (a secured router lets no robot ask it)."""
         return f"{self.prefix}/learner/hello"
+
+    def hello_from(self, actor_id: str) -> str:
+        """``steady/{run}/learner/hello/{actor}``: where actor `actor_id` gets the learner's hello with
+        its ActorHello; the learner refuses a hello whose actor id is not the key's, and a secured
+        router lets each robot's login ask only its own key."""
+        return f"{self.prefix}/learner/hello/{_check_id(actor_id, 'actor id')}"
+
+    def hello_any(self) -> str:
+        """``steady/{run}/learner/hello/*``: the learner's queryable for every actor's hello key."""
+        return f"{self.prefix}/learner/hello/*"
+
+    def actor_from_hello_key(self, key: str) -> str | None:
+        """The actor id of a hello query's key: None for the shared :meth:`hello` key; ValueError for
+        any key that is neither."""
+        if str(key) == self.hello():
+            return None
+        parts = str(key).split("/")
+        if len(parts) != 5 or "/".join(parts[:4]) != self.hello() or not is_valid_id(parts[4]):
+            raise ValueError(
+                f"{key!r} is not a hello key of run {self.run_id!r} (expected {self.hello()}/<actor id>)"
+            )
+        return parts[4]
 
     def transitions(self, actor_id: str) -> str:
         """``steady/{run}/actor/{actor}/transitions``: the actor puts TransitionBatch messages here."""

@@ -174,14 +174,20 @@ def _rule(rule_id: str, flows: list[str], messages: list[str], key_exprs: list[s
 
 def robot_rules(actor_id: str) -> list[dict[str, Any]]:
     """What robot `actor_id` may do through the router, in any run: put its own transitions and
-    episodes, hold its own liveliness token, ask the learner's hello and latest weights, and receive
-    weights, commands, its own acks and training credit, and the learner's liveliness."""
+    episodes, hold its own liveliness token, ask its own hello key and the latest weights, and receive
+    weights, commands, its own acks and training credit, and the learner's liveliness (never hold
+    the learner's token: a robot declaring it would hide a learner restart)."""
     own = f"steady/*/actor/{actor_id}"
     name = f"robot {actor_id}"
     return [
         _rule(f"{name} puts", ["ingress"], ["put"], [f"{own}/transitions", f"{own}/episodes"]),
         _rule(f"{name} alive", ["ingress"], ["liveliness_token"], [f"steady/*/alive/actor/{actor_id}"]),
-        _rule(f"{name} asks", ["ingress"], ["query"], ["steady/*/learner/hello", "steady/*/learner/weights"]),
+        _rule(
+            f"{name} asks",
+            ["ingress"],
+            ["query"],
+            [f"steady/*/learner/hello/{actor_id}", "steady/*/learner/weights"],
+        ),
         _rule(
             f"{name} subscribes",
             ["ingress"],
@@ -190,7 +196,13 @@ def robot_rules(actor_id: str) -> list[dict[str, Any]]:
         ),
         _rule(
             f"{name} watches the learner",
-            ["ingress", "egress"],
+            ["ingress"],
+            ["declare_liveliness_subscriber", "liveliness_query"],
+            ["steady/*/alive/learner"],
+        ),
+        _rule(
+            f"{name} sees the learner's token",
+            ["egress"],
             ["declare_liveliness_subscriber", "liveliness_query", "liveliness_token"],
             ["steady/*/alive/learner"],
         ),
@@ -204,7 +216,7 @@ def robot_rules(actor_id: str) -> list[dict[str, Any]]:
             f"{name} gets answers",
             ["egress"],
             ["reply"],
-            ["steady/*/learner/hello", "steady/*/learner/weights"],
+            [f"steady/*/learner/hello/{actor_id}", "steady/*/learner/weights"],
         ),
         _rule(
             f"{name} learns who listens",

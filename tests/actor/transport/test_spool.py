@@ -140,9 +140,14 @@ def test_timeouts_in_a_row_back_off_and_ack_progress_resets_the_wait() -> None:
         waits.append(waited)
         publish_all(delivery)
     assert waits == [1.0, 2.0, 4.0, 8.0, 16.0, 16.0]  # doubling, capped at 16 x the timeout
+    assert delivery.timeouts_in_a_row == 6 >= Delivery.REHELLO_AFTER  # the link says hello again
     delivery.on_ack(ack(1))
+    assert delivery.timeouts_in_a_row == 0
     clock.now += 1.0
     assert delivery.check_timeout()  # progress: back to the plain timeout
+    assert delivery.timeouts_in_a_row == 1
+    delivery.on_accepted(reply(1))  # an accepted hello starts the count again
+    assert delivery.timeouts_in_a_row == 0
 
 
 def test_no_timeout_while_new_batches_flow_to_a_slow_learner() -> None:

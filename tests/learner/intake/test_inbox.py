@@ -39,7 +39,8 @@ class FakePayload:
 
 
 class FakeQuery:
-    def __init__(self, payload: bytes) -> None:
+    def __init__(self, payload: bytes, key: str = KEYS.hello()) -> None:
+        self.key_expr = key
         self.payload = FakePayload(payload)
         self.replies: list[bytes] = []
         self.errors: list[bytes] = []
@@ -276,3 +277,23 @@ def test_a_full_hand_over_queue_spills_into_the_log_without_blocking(tmp_path: P
         seqs.append(decode(body, expect=TransitionBatch).seq)
     assert seqs == [1, 2, 3, 4] and not spill.active
     wal.close()
+
+
+def test_a_hello_on_an_actors_own_key_must_come_from_that_actor(tmp_path: Path) -> None:
+    """A login that may ask only its own hello key (the secured router's rule) cannot speak for another
+    actor: the learner refuses a hello whose actor id is not the key's, and anything under the hello
+    key that is no actor's key."""
+    inbox, _, _, _, _ = make(tmp_path)
+    own = FakeQuery(hello("a0"), KEYS.hello_from("a0"))
+    forged = FakeQuery(hello("a1", incarnation=9), KEYS.hello_from("a0"))
+    deeper = FakeQuery(hello("a0"), KEYS.hello_from("a0") + "/x")
+    for query in (own, forged, deeper):
+        inbox.query_handler("hello")(query)
+    inbox.answer_queries()
+    assert decode(own.replies[0], expect=HelloReply).accepted
+    refused = decode(forged.replies[0], expect=HelloReply)
+    assert not refused.accepted and "asked on 'a0'" in refused.reason
+    assert deeper.replies == [] and deeper.errors and deeper.dropped
+    assert "a1" not in inbox.ingest.sequences  # the forged incarnation moved nothing
+    assert inbox.ingest.counter_values()["transport/rejected/key_mismatch"] == 2
+

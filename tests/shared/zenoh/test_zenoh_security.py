@@ -320,3 +320,45 @@ def test_a_robot_receives_weights_and_commands_but_not_another_robots_stream(sec
     learner.put(KEYS.commands(), b"stop")
     assert got.wait_for(KEYS.weights()) and got.wait_for(KEYS.commands())
     assert spied.keys == []
+
+
+def _answers(session: zenoh.Session, key: str) -> list[bytes]:
+    return [r.ok.payload.to_bytes() for r in session.get(key, payload=b"hello", timeout=WAIT_S) if r.ok]
+
+
+@pytest.mark.process
+def test_a_robot_asks_only_its_own_hello_key(secured: Secured) -> None:
+    """Issue 15: worker-0's login asked the shared hello key with worker-1's id and reset its stream.
+    Now each robot may ask only steady/<run>/learner/hello/<its own id>."""
+    learner = secured.client("learner")
+
+    def answer(query: zenoh.Query) -> None:
+        query.reply(query.key_expr, b"answer " + str(query.key_expr).encode())
+
+    learner.declare_queryable(KEYS.hello(), answer)
+    learner.declare_queryable(KEYS.hello_any(), answer)
+    robot = secured.client("robot", user="worker-0")
+    time.sleep(SETTLE_S)
+    assert _answers(robot, KEYS.hello_from("worker-0")) == [f"answer {KEYS.hello_from('worker-0')}".encode()]
+    assert _answers(robot, KEYS.hello_from("worker-1")) == []  # another robot's key: denied
+    assert _answers(robot, KEYS.hello()) == []  # the shared key of older actors: denied
+    assert _answers(robot, f"{KEYS.hello()}/*") == []
+    api = secured.client("api")  # the learner still answers everyone it should
+    assert _answers(api, KEYS.hello_from("worker-1"))
+
+
+@pytest.mark.process
+def test_only_the_learner_holds_the_learners_liveliness_token(secured: Secured) -> None:
+    """Issue 15: a robot declaring steady/<run>/alive/learner hid a learner restart from everyone."""
+    api = secured.client("api")
+    seen = Inbox()
+    api.liveliness().declare_subscriber(KEYS.learner_alive(), seen, history=True)
+    robot = secured.client("robot", user="worker-0")
+    robot.liveliness().declare_token(KEYS.learner_alive())
+    time.sleep(SETTLE_S)
+    assert not seen.wait_for(KEYS.learner_alive(), timeout_s=WAIT_S)
+    watcher = Inbox()  # the robot itself still sees the real learner's token
+    robot.liveliness().declare_subscriber(KEYS.learner_alive(), watcher, history=True)
+    learner = secured.client("learner")
+    learner.liveliness().declare_token(KEYS.learner_alive())
+    assert seen.wait_for(KEYS.learner_alive()) and watcher.wait_for(KEYS.learner_alive())

@@ -8,7 +8,9 @@ Against a version-3 learner (its hello reply echoes this actor's incarnation):
     new batch was published, the sender rewinds to the oldest held batch (the last batches were lost,
     a cut ended while nothing new was sent); each timeout in a row doubles the wait (up to
     `MAX_BACKOFF` times `ack_timeout_s`), so a learner that is only slow is not flooded with resends;
-    ack progress resets it;
+    ack progress resets it; after `REHELLO_AFTER` timeouts in a row (`timeouts_in_a_row`) the link
+    says hello again: a learner that restarted while its liveliness token seemed to stay (another
+    session holding one of that name) no longer knows this actor and never acknowledges it;
   - an accepted hello reply forgets everything below its `acked_seq` and resends from there.
 Against a version-2 learner (reply incarnation 0) there are no acks: each batch is forgotten as soon
 as it is published and nothing is resent (what a cut loses the learner counts as lost).
@@ -29,6 +31,9 @@ class Delivery:
     """The send cursor over a `Spool` and the rules that move it (thread-safe)."""
 
     MAX_BACKOFF = 16
+    REHELLO_AFTER = 3
+    """Ack timeouts in a row (2 + 4 + 8 s with the default timeout) after which the link says hello
+    again."""
 
     def __init__(
         self,
@@ -57,6 +62,8 @@ class Delivery:
         self.published_batches = 0
         self.resent_batches = 0
         self.ack_timeouts = 0
+        self.timeouts_in_a_row = 0
+        """Ack timeouts since the last ack progress or accepted hello."""
         self.gap_rewinds = 0
         self.ignored_acks = 0
         """Acks of another incarnation, or for numbers this actor never published."""
@@ -75,6 +82,7 @@ class Delivery:
             self._generation += 1
             self._last_progress = self._clock()
             self._timeout_s = self.ack_timeout_s
+            self.timeouts_in_a_row = 0
 
     def on_ack(self, ack: BatchAck) -> None:
         with self._lock:
@@ -87,6 +95,7 @@ class Delivery:
             if ack.next_seq > before:
                 self._last_progress = now
                 self._timeout_s = self.ack_timeout_s
+                self.timeouts_in_a_row = 0
             if ack.next_seq > self.next_to_send:
                 self.next_to_send = ack.next_seq
                 self._generation += 1
@@ -106,6 +115,7 @@ class Delivery:
             if not outstanding or now - self._last_progress < self._timeout_s:
                 return False
             self.ack_timeouts += 1
+            self.timeouts_in_a_row += 1
             self._timeout_s = min(2 * self._timeout_s, self.MAX_BACKOFF * self.ack_timeout_s)
             self._rewind(oldest, now)
             return True

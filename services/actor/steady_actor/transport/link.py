@@ -100,6 +100,9 @@ class ActorLink:
         )
         incarnation = self.directory.incarnation if self.directory is not None else new_incarnation()
         self.hello = replace(hello, incarnation=incarnation, resend_window=queue_capacity)
+        self._hello_key = self.keys.hello_from(hello.actor_id)
+        """Where the hello is asked: this actor's own key, or the shared key of a learner from before
+        it (tried when the own key got no answer; a secured router answers that one for no robot)."""
         self._max_bytes = max_message_bytes
         self.handoff = Outbox(queue_capacity)
         """Batches cut by the loop, not yet numbered by the spooler."""
@@ -138,6 +141,8 @@ class ActorLink:
         self.rejected_weights = 0
         self.weights_resets = 0
         """Times a restarted learner's lower versions were accepted again."""
+        self.rehellos = 0
+        """Hellos said again because acks stopped while the learner looked alive (Delivery.REHELLO_AFTER)."""
         self._action_low, self._action_high = action_low, action_high
         self._obs_dim = math.prod(hello.observation_space.shape)
         self._act_dim = math.prod(hello.action_space.shape)
@@ -216,11 +221,14 @@ class ActorLink:
                     raise HelloRefused(reply.reason)
                 return reply
             if time.monotonic() >= deadline:
-                raise TimeoutError(f"no learner answered on {self.keys.hello()} within {timeout_s:.0f} s")
+                key = self.keys.hello_from(self.hello.actor_id)
+                raise TimeoutError(f"no learner answered on {key} within {timeout_s:.0f} s")
             time.sleep(0.2)
 
     def _ask_hello(self, timeout_s: float) -> HelloReply | None:
-        for reply in self.session.get(self.keys.hello(), payload=encode(self.hello), timeout=timeout_s):
+        answered = False
+        for reply in self.session.get(self._hello_key, payload=encode(self.hello), timeout=timeout_s):
+            answered = True
             if reply.ok is None:
                 continue
             try:
@@ -241,6 +249,9 @@ class ActorLink:
                     self._on_accepted(answer)
                 self.reply = answer
                 return answer
+        if not answered:  # nobody serves this key: try the other one next time (an older learner)
+            own = self.keys.hello_from(self.hello.actor_id)
+            self._hello_key = self.keys.hello() if self._hello_key == own else own
         return None
 
     def _on_accepted(self, reply: HelloReply) -> None:
@@ -294,7 +305,16 @@ class ActorLink:
                 time.sleep(0.05)
                 continue
             self._send_reports()
-            self.delivery.check_timeout()
+            if self.delivery.check_timeout() and self.delivery.timeouts_in_a_row >= Delivery.REHELLO_AFTER:
+                # acks stopped although the learner looks alive: it may have restarted unseen
+                self._log.warning(
+                    "rehello",
+                    f"no acknowledgement after {self.delivery.timeouts_in_a_row} timeouts in a row: "
+                    "saying hello to the learner again",
+                )
+                self.rehellos += 1
+                self._accepted.clear()
+                continue
             ready = self.delivery.next(timeout=0.02)
             if ready is None:
                 continue
@@ -527,4 +547,5 @@ class ActorLink:
             "dropped_reports": self.reports.dropped_reports,
             "rejected_weights": self.rejected_weights,
             "weights_resets": self.weights_resets,
+            "rehellos": self.rehellos,
         }

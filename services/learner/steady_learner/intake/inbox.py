@@ -113,10 +113,17 @@ class Inbox:
         try:
             if kind == "hello":
                 payload = query.payload.to_bytes() if query.payload is not None else b""
-                admission = self.ingest.admit(payload)
+                key = str(query.key_expr)
+                try:
+                    key_actor = self.keys.actor_from_hello_key(key)
+                except ValueError:  # a wildcard query, or a key below the actor's: not a hello
+                    self.ingest.count("transport/rejected/key_mismatch")
+                    query.reply_err(b"ask the hello on steady/<run>/learner/hello/<your actor id>")
+                    return
+                admission = self.ingest.admit(payload, key_actor)
                 if not admission.reason and admission.hello is not None:
                     log.info("actor %s joined", admission.hello.actor_id)
-                query.reply(self.keys.hello(), encode(self._hello_reply(admission)))
+                query.reply(key, encode(self._hello_reply(admission)))
             else:
                 latest = self._latest_weights()
                 if latest is None:

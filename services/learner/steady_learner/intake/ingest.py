@@ -139,13 +139,19 @@ class Ingest:
         with self._lock:
             self.observation_space, self.action_space = observation_space, action_space
 
-    def admit(self, payload: bytes) -> Admission:
-        """Decide on a hello (the reply's reason and acked_seq come from the result)."""
+    def admit(self, payload: bytes, key_actor: str | None = None) -> Admission:
+        """Decide on a hello (the reply's reason and acked_seq come from the result); `key_actor` is
+        the actor id of the key it was asked on (None: the shared key of older actors)."""
         with self._lock:
             try:
                 hello = decode(payload, max_bytes=self.max_message_bytes, expect=ActorHello)
             except ProtocolError as error:
                 return Admission(None, self._reject(error.kind, f"hello rejected: {error}"))
+            if key_actor is not None and hello.actor_id != key_actor:
+                reason = self._reject(
+                    "key_mismatch", f"hello of actor {hello.actor_id!r} asked on {key_actor!r}'s key: refused"
+                )
+                return Admission(hello, reason)
             reason = self._refusal(hello)
             if reason:
                 return Admission(hello, reason)
