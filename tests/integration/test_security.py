@@ -118,3 +118,77 @@ def test_training_runs_with_zenoh_security_on(processes: Processes, tmp_path: Pa
     assert counters.get("transport/stale_incarnation", 0) == 0
     assert counters["transport/rejected/key_mismatch"] >= 1
     assert "secured by" in (logs / "router.log").read_text()
+
+
+def test_a_replayed_or_unstamped_command_is_refused_and_an_estop_always_obeyed(
+    processes: Processes, tmp_path: Path
+) -> None:
+    """Issue 15: a pause captured and republished later with the api's own login paused the robots
+    while the api said running. Now the api's stamped pause, then its resume, then the captured pause
+    again: the replay is refused by the robot and the learner; an unstamped pause is refused by the
+    robot (its learner stamps); an unstamped e-stop still stops it."""
+    from steady_shared.protocol.freshness import CommandIssuer
+    from steady_shared.protocol.messages import Command, LearnerStatus
+
+    secrets = tmp_path / "secrets"
+    generate(secrets, robots=1, router_names=("127.0.0.1",))
+    passwords = parse_user_lines(secrets / "router" / "users.txt")
+    logs, router_endpoint = tmp_path / "logs", endpoint(processes.port)
+    router = start(
+        "router", "steady_shared.zenoh.router", ["--listen", router_endpoint], logs,
+        {"STEADY_ZENOH_SECURITY": str(secrets / "router")},
+    )  # fmt: skip
+    client = ["--zenoh-mode", "client", "--zenoh-connect", router_endpoint]
+    run_dir = tmp_path / "run"
+    learner = start(
+        "learner",
+        "steady_learner.main",
+        ["--run-id", "test", "--torch-threads", "1", "-p", "learning_starts=50", "-p", "n_timesteps=100000",
+         "-p", "policy_kwargs=dict(net_arch=[8])", "--run-dir", str(run_dir), *client],
+        logs,
+        {"STEADY_ZENOH_SECURITY": str(secrets / "learner")},
+    )  # fmt: skip
+    actor = start(
+        "worker-0",
+        "steady_actor.main",
+        ["--run-id", "test", "--actor-id", "worker-0", "--env", "Pendulum-v1", "--control-hz", "100",
+         "--summary-file", str(tmp_path / "a0.json"), *client],
+        logs,
+        {"STEADY_ZENOH_SECURITY": str(secrets / "robot"), "STEADY_ZENOH_USER": "worker-0",
+         "STEADY_ZENOH_PASSWORD": passwords["worker-0"]},
+    )  # fmt: skip
+    processes.children += [router, learner, actor]
+    keys, api_issuer = Keys("test"), CommandIssuer("api")
+    steps: list[int] = []
+    api_settings = ZenohSettings(mode="client", connect=(router_endpoint,), security=str(secrets / "api"))
+    with open_session(api_settings) as api:
+        api.declare_subscriber(
+            keys.learner_status(),
+            lambda s: steps.append(decode(s.payload.to_bytes(), expect=LearnerStatus).num_timesteps),
+        )
+        deadline = time.monotonic() + 90
+        while (not steps or steps[-1] < 200) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert steps and steps[-1] >= 200, "the run did not start"
+
+        def command(name: str, **fields: object) -> Command:
+            return Command(run_id="test", command=name, reason="test", **fields)  # type: ignore[arg-type]
+
+        captured = encode(api_issuer.stamp(command("pause")))
+        api.put(keys.commands(), captured)
+        time.sleep(1.0)
+        api.put(keys.commands(), encode(api_issuer.stamp(command("resume"))))
+        time.sleep(1.0)
+        api.put(keys.commands(), captured)  # the replay
+        api.put(keys.commands(), encode(command("pause", actor_id="worker-0")))  # unstamped
+        time.sleep(1.0)
+        before = steps[-1]
+        time.sleep(4.0)
+        assert steps[-1] > before + 100, "the robot stopped moving: a refused pause was obeyed"
+        api.put(keys.commands(), encode(command("estop")))  # unstamped: obeyed all the same
+        assert wait_exit(actor, 30) == 0
+    assert wait_exit(learner, 60) == 0
+    robot = read_json(tmp_path / "a0.json")
+    assert robot["refused_commands"] == 2 and robot["unverified_estops"] == 1, robot
+    counters = read_json(run_dir / "summary.json")["counters"]
+    assert counters["transport/rejected/stale_command"] == 1  # the learner refused the replay too

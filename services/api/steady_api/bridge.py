@@ -21,6 +21,7 @@ from typing import Any
 
 import zenoh
 from steady_shared.protocol.codec import encode
+from steady_shared.protocol.freshness import CommandIssuer
 from steady_shared.protocol.keys import Keys
 from steady_shared.protocol.messages import Command
 from steady_shared.zenoh.session import ZenohSettings, open_session
@@ -60,6 +61,8 @@ class ZenohBridge:
         self._watches: dict[str, _RunWatch] = {}
         self._weights: dict[str, bytes] = {}
         self._lock = threading.Lock()
+        self.issuer = CommandIssuer("api")
+        """Stamps every command (steady_shared.protocol.freshness): robots refuse a replayed one."""
 
     # -- lifecycle ---------------------------------------------------------------------------
     def open(self) -> None:
@@ -187,17 +190,21 @@ class ZenohBridge:
 
     # -- commands ----------------------------------------------------------------------------
     def command(self, run_id: str, command: str, reason: str, *, actor_id: str = "", seed: int = -1) -> bool:
-        """Publish a Command to the run's actors (and learner); False when there is no session."""
+        """Publish a Command to the run's actors (and learner), stamped with the api's epoch, next
+        number and time; an e-stop goes out a second time unstamped, for robots older than version 6
+        (a newer robot obeys either: an e-stop is never refused). False when there is no session."""
         session = self._session
         if session is None:
             return False
         message = Command(run_id=run_id, command=command, reason=reason, actor_id=actor_id, seed=seed)
-        session.put(
-            Keys(run_id).commands(),
-            encode(message),
-            congestion_control=zenoh.CongestionControl.BLOCK,
-            priority=zenoh.Priority.REAL_TIME if command == "estop" else zenoh.Priority.INTERACTIVE_HIGH,
-            express=True,
-        )
+        copies = [self.issuer.stamp(message), *([message] if command == "estop" else [])]
+        for copy in copies:
+            session.put(
+                Keys(run_id).commands(),
+                encode(copy),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                priority=zenoh.Priority.REAL_TIME if command == "estop" else zenoh.Priority.INTERACTIVE_HIGH,
+                express=True,
+            )
         self.telemetry.commands.labels(command).inc()
         return True

@@ -29,8 +29,16 @@ import zenoh
 from stable_baselines3.common.base_class import BaseAlgorithm
 from steady_shared.exploration.strategies import Exploration
 from steady_shared.protocol.codec import INT64_MAX, ProtocolError, decode, encode
+from steady_shared.protocol.freshness import CommandFreshness, CommandIssuer
 from steady_shared.protocol.keys import Keys
-from steady_shared.protocol.messages import CREDIT_VERSION, Command, EpisodeReport, HelloReply, LearnerStatus
+from steady_shared.protocol.messages import (
+    CREDIT_VERSION,
+    FRESH_COMMANDS_VERSION,
+    Command,
+    EpisodeReport,
+    HelloReply,
+    LearnerStatus,
+)
 from steady_shared.zenoh.session import open_session
 
 from steady_learner import checkpoint
@@ -88,6 +96,10 @@ class Learner:
         )
         algorithm.count = self.ingest.count
         self.presence = ActorPresence(self.keys, settings.drain_timeout_s)
+        self.issuer = CommandIssuer("learner")
+        """Stamps the learner's own commands (stop, evaluate)."""
+        self.freshness = CommandFreshness()
+        """Refuses replayed or stale commands (the api's, and the learner's own echo)."""
         self.control = RunControl(
             settings.run_id,
             eval_every_steps=settings.eval_every_steps,
@@ -417,6 +429,8 @@ class Learner:
         elif hello is not None and hello.protocol >= CREDIT_VERSION and self.algorithm.grants_credit:
             fields["grants_credit"] = True  # only to an actor that reads version 5
             fields["max_lead_steps"] = self.settings.max_lead_steps
+        if not admission.reason and hello is not None and hello.protocol >= FRESH_COMMANDS_VERSION:
+            fields["fresh_commands"] = True  # this run's commands are stamped: refuse unstamped ones
         return HelloReply(
             run_id=self.settings.run_id,
             actor_id=hello.actor_id if hello is not None else "unknown",
@@ -543,12 +557,12 @@ class Learner:
             everyone = self.ingest.actor_ids(role="train") + self.ingest.actor_ids(role="eval")
             train = [a for a in everyone if a not in final.evaluators]
             for command in final.commands(now):
-                self._commands.put(encode(command))
+                self._commands.put(encode(self.issuer.stamp(command)))
         else:
             train = self.ingest.actor_ids(role="train") if evaluating else []
         total = self.algorithm.total_timesteps
         for stop in self.control.stops(now, evaluating=evaluating, train_actors=train, total_timesteps=total):
-            self._commands.put(encode(stop))
+            self._commands.put(encode(self.issuer.stamp(stop)))
 
     def _on_command(self, payload: bytes) -> None:
         """A lifecycle command for the whole run (from the api; see `run_control`)."""
@@ -557,6 +571,14 @@ class Learner:
         except ProtocolError as error:
             self.ingest.count(f"rejected/{error.kind}")
             return
+        refusal = self.freshness.refusal(command, required=False)  # an api older than version 6: unstamped
+        if refusal and command.command != "estop":
+            self.ingest.count("transport/rejected/stale_command")
+            log.warning("ignored a %s command: %s", command.command, refusal)
+            return
+        if refusal:  # an e-stop that cannot be verified errs on stopping
+            self.ingest.count("learner/unverified_estops")
+            log.warning("obeying an e-stop that failed its check (%s)", refusal)
         self.control.on_command(
             command, num_timesteps=self.state.num_timesteps, total_timesteps=self.algorithm.total_timesteps
         )

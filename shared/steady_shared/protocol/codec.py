@@ -627,6 +627,18 @@ def _check_command(values: dict[str, Any], name: str) -> None:
         )
     if values["command"] != "evaluate" and values["weights_version"] != -1:
         raise ProtocolError("field", f"{name}.weights_version: only an evaluate command names weights")
+    stamp = (
+        bool(values["issuer"]),
+        values["issuer_epoch"] > 0,
+        values["issuer_seq"] > 0,
+        values["sent_at"] > 0,
+    )
+    if any(stamp) and not all(stamp):
+        raise ProtocolError(
+            "field",
+            f"{name}.issuer: a stamped command needs issuer, issuer_epoch >= 1, issuer_seq >= 1 and "
+            "sent_at > 0 (an unstamped one none of them)",
+        )
 
 
 def _check_batch(values: dict[str, Any], name: str) -> None:

@@ -37,7 +37,7 @@ from steady_shared.protocol.schema import (
     constraints,
 )
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 """Newest version of the wire schema this package speaks; every encoded message carries one as ``"v"``."""
 
 OLDEST_SCHEMA_VERSION = 2
@@ -55,6 +55,10 @@ CREDIT_VERSION = 5
 """First schema version with the learner's training credit: :class:`Credit`, ``HelloReply.grants_credit``
 and ``max_lead_steps``, ``EpisodeReport.lead_wait_s``, ``lead_steps`` and ``cut``, the ``evaluate``
 command with ``Command.episodes`` and ``weights_version``."""
+
+FRESH_COMMANDS_VERSION = 6
+"""First schema version with fresh commands: ``Command.issuer``, ``issuer_epoch``, ``issuer_seq`` and
+``sent_at`` (:mod:`steady_shared.protocol.freshness`), ``HelloReply.fresh_commands``."""
 
 INCARNATION_MAX = 2**63 - 1
 """Largest ``incarnation`` (an actor draws one in ``[1, INCARNATION_MAX]``; 0 means "none", version 2)."""
@@ -107,6 +111,7 @@ _Flags = Annotated[np.ndarray, Array("bool", ndim=1)]  # [n]
 _IncarnationV3 = Annotated[int, Int(0, INCARNATION_MAX), Since(3)]
 _AtLeastV4 = Since(ON_POLICY_VERSION)
 _AtLeastV5 = Since(CREDIT_VERSION)
+_AtLeastV6 = Since(FRESH_COMMANDS_VERSION)
 
 
 def is_valid_id(value: object) -> bool:
@@ -279,6 +284,7 @@ class HelloReply:
     rollout_steps: Annotated[int, Int(0), _AtLeastV4] = 0
     grants_credit: Annotated[bool, Flag(), _AtLeastV5] = False
     max_lead_steps: Annotated[int, Int(0), _AtLeastV5] = 0
+    fresh_commands: Annotated[bool, Flag(), _AtLeastV6] = False
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -404,6 +410,11 @@ class Command:
     gradient steps it owes, then the version of the final weights: the actor installs them and
     runs ``episodes`` (>= 1 in an ``evaluate``, 0 in every other command) deterministic episodes,
     reported with ``eval_at_step`` = those weights' ``num_timesteps``, and leaves as for ``stop``.
+
+    Version 6: a stamped command names its ``issuer`` (``api``, ``learner``), the ``issuer_epoch``
+    (>= 1, drawn at random when the issuer starts), its ``issuer_seq`` in that epoch (1, 2, ...) and
+    ``sent_at`` (the issuer's Unix time); an unstamped one has ``""``, 0, 0 and 0.0 (all or none). A
+    receiver refuses a replayed or stale one (:mod:`steady_shared.protocol.freshness`).
     """
 
     run_id: _Id
@@ -413,6 +424,15 @@ class Command:
     seed: Annotated[int, Int(-1, UINT32_MAX)] = -1
     episodes: Annotated[int, Int(0, FINAL_EVAL_EPISODES_MAX), _AtLeastV5] = 0
     weights_version: Annotated[int, Int(-1), _AtLeastV5] = -1
+    issuer: Annotated[str, Id(empty_ok=True), _AtLeastV6] = ""
+    issuer_epoch: Annotated[int, Int(0), _AtLeastV6] = 0
+    issuer_seq: Annotated[int, Int(0), _AtLeastV6] = 0
+    sent_at: Annotated[float, Float(0.0), _AtLeastV6] = 0.0
+
+    @property
+    def stamped(self) -> bool:
+        """It carries an issuer's epoch, sequence number and time (version 6)."""
+        return self.issuer_epoch > 0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

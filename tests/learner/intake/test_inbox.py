@@ -296,4 +296,3 @@ def test_a_hello_on_an_actors_own_key_must_come_from_that_actor(tmp_path: Path) 
     assert deeper.replies == [] and deeper.errors and deeper.dropped
     assert "a1" not in inbox.ingest.sequences  # the forged incarnation moved nothing
     assert inbox.ingest.counter_values()["transport/rejected/key_mismatch"] == 2
-

@@ -45,7 +45,7 @@ def pack(obj: Any) -> bytes:
 
 
 def test_version_5_fields_come_from_their_since_declarations() -> None:
-    assert SCHEMA_VERSION == CREDIT_VERSION == 5
+    assert CREDIT_VERSION == 5 and SCHEMA_VERSION >= 5
     assert {name: set(added) for name, added in ADDED_IN[5].items()} == V5_FIELDS
     assert fields_at("credit", 4) == frozenset()
     assert fields_at("credit", 5) == {"run_id", "actor_id", "incarnation", "trained_seq"}

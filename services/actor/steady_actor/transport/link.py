@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import zenoh
 from steady_shared.protocol.codec import ProtocolError, decode, encode
+from steady_shared.protocol.freshness import CommandFreshness
 from steady_shared.protocol.keys import Keys
 from steady_shared.protocol.messages import (
     ActorHello,
@@ -141,6 +142,12 @@ class ActorLink:
         self.rejected_weights = 0
         self.weights_resets = 0
         """Times a restarted learner's lower versions were accepted again."""
+        self.freshness = CommandFreshness()
+        """Refuses replayed or stale commands (steady_shared.protocol.freshness)."""
+        self.refused_commands = 0
+        """Commands refused as replayed, stale or (where the run stamps them) unstamped."""
+        self.unverified_estops = 0
+        """E-stops obeyed although they failed that check."""
         self.rehellos = 0
         """Hellos said again because acks stopped while the learner looked alive (Delivery.REHELLO_AFTER)."""
         self._action_low, self._action_high = action_low, action_high
@@ -400,6 +407,15 @@ class ActorLink:
             return
         if command.run_id != self.hello.run_id or command.actor_id not in ("", self.hello.actor_id):
             return
+        reply = self.reply
+        refusal = self.freshness.refusal(command, required=reply is not None and reply.fresh_commands)
+        if refusal and command.command != "estop":
+            self.refused_commands += 1
+            self._log.warning("stale command", f"refused a {command.command} command: {refusal}")
+            return
+        if refusal:  # an e-stop that cannot be verified errs on stopping
+            self.unverified_estops += 1
+            log.warning("obeying an e-stop that failed its check: %s", refusal)
         if command.command == "evaluate":
             if command.actor_id == self.hello.actor_id:  # addressed to one actor only
                 previous, self.final_eval = self.final_eval, command
@@ -548,4 +564,6 @@ class ActorLink:
             "rejected_weights": self.rejected_weights,
             "weights_resets": self.weights_resets,
             "rehellos": self.rehellos,
+            "refused_commands": self.refused_commands,
+            "unverified_estops": self.unverified_estops,
         }
