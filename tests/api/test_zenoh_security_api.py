@@ -115,6 +115,36 @@ def test_registration_hands_out_the_actors_zenoh_login(
     assert slots == ["worker-0"]  # the refused actor took no slot
 
 
+def test_one_robot_token_cannot_register_as_another_robot(api: ApiServer, admin: httpx.Client) -> None:
+    """Issue 15: any robot token of a run registered as worker-1 and was handed worker-1's Zenoh
+    password. A token bound to an actor id registers only as it; an actor id one token holds is
+    refused to every other robot token, before any slot is taken; a refusal takes no slot."""
+    _run(admin, "identity", workers=3)
+    first = make_token(admin, "robot", "identity", name="pool-a")
+    second = make_token(admin, "robot", "identity", name="pool-b")
+    bound = admin.post(
+        "/api/v1/users", json={"name": "arm", "role": "robot", "run_id": "identity", "actor_id": "worker-0"}
+    )
+    assert bound.status_code == 201 and bound.json()["actor_id"] == "worker-0"
+    with api.client(bound.json()["token"]) as arm:
+        assert arm.get("/api/v1/me").json()["actor_id"] == "worker-0"
+        other = arm.post("/api/v1/runs/identity/workers/register", json={"actor_id": "worker-1"})
+        assert other.status_code == 403 and "belongs to actor worker-0" in other.json()["detail"]
+        own = arm.post("/api/v1/runs/identity/workers/register", json={}).json()
+        assert own["actor_id"] == "worker-0" and own["zenoh"]["user"] == "worker-0"
+    with api.client(first) as robot_a, api.client(second) as robot_b:
+        taken = robot_b.post("/api/v1/runs/identity/workers/register", json={"actor_id": "worker-0"})
+        assert taken.status_code == 409 and "held by another robot token" in taken.json()["detail"]
+        assert "password" not in taken.text
+        # worker-1 has no Zenoh credentials (steady-certs issued one): refused, and no slot taken
+        refused = robot_a.post("/api/v1/runs/identity/workers/register", json={})
+        assert refused.status_code == 409 and "no Zenoh credentials for actor worker-1" in refused.text
+    slots = [w["actor_id"] for w in admin.get("/api/v1/runs/identity/workers").json()]
+    assert slots == ["worker-0"]
+    wrong = admin.post("/api/v1/users", json={"name": "op", "role": "operator", "actor_id": "worker-0"})
+    assert wrong.status_code == 422
+
+
 def test_a_run_trains_through_the_secured_router(
     api: ApiServer, admin: httpx.Client, secrets: Path, tmp_path: Path
 ) -> None:

@@ -72,6 +72,8 @@ class User(Base):
     name: Mapped[str] = mapped_column(String(64))
     role: Mapped[str] = mapped_column(String(16))
     run_id: Mapped[str | None] = mapped_column(String(64), ForeignKey("runs.id", ondelete="CASCADE"))
+    actor_id: Mapped[str | None] = mapped_column(String(64))
+    """A robot token's one actor id (None: it may take any free slot of its run, one at a time)."""
     token_hash: Mapped[str] = mapped_column(String(64), unique=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
@@ -122,6 +124,9 @@ class Worker(Base):
     run_id: Mapped[str] = mapped_column(String(64), ForeignKey("runs.id", ondelete="CASCADE"))
     slot: Mapped[int] = mapped_column(Integer)
     actor_id: Mapped[str] = mapped_column(String(64))
+    user_id: Mapped[int | None] = mapped_column(Integer, ForeignKey("users.id", ondelete="SET NULL"))
+    """The robot token that registered this actor id (None: an operator, or before migration 0005):
+    only it may register as this actor again and get its Zenoh login."""
     role: Mapped[str] = mapped_column(String(8), default="train", server_default="train")
     noise_seed: Mapped[int] = mapped_column(BigInteger)
     noise_resamples: Mapped[int] = mapped_column(BigInteger, default=0)

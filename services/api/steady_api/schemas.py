@@ -72,6 +72,19 @@ class UserCreate(_Request):
             raise ValueError("only robot tokens are bound to a run")
         return value
 
+    actor_id: ActorId | None = Field(
+        default=None,
+        description="A robot token's one actor id: it registers only as this id and gets only its Zenoh "
+        "login (default: any free slot of its run, each id it takes then held for it alone).",
+    )
+
+    @field_validator("actor_id")
+    @classmethod
+    def _robot_actor(cls, value: str | None, info: ValidationInfo) -> str | None:
+        if value is not None and info.data.get("role") != "robot":
+            raise ValueError("only a robot token is bound to an actor id")
+        return value
+
 
 class UserOut(BaseModel):
     model_config = ConfigDict(from_attributes=True)
@@ -80,6 +93,7 @@ class UserOut(BaseModel):
     name: str
     role: str
     run_id: str | None
+    actor_id: str | None = None
     created_at: datetime
 
 
@@ -92,6 +106,7 @@ class Me(BaseModel):
     role: str
     run_id: str | None
     user_id: int | None
+    actor_id: str | None = None
 
 
 # -- runs ------------------------------------------------------------------------------------

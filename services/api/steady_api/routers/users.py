@@ -36,7 +36,13 @@ def create_user(body: UserCreate, db: DbDep, _: AdminDep, response: Response) ->
             ]
         )
     token = new_token()
-    user = models.User(name=body.name, role=body.role, run_id=body.run_id, token_hash=hash_token(token))
+    user = models.User(
+        name=body.name,
+        role=body.role,
+        run_id=body.run_id,
+        actor_id=body.actor_id,
+        token_hash=hash_token(token),
+    )
     db.add(user)
     db.commit()
     return UserCreated(
@@ -44,6 +50,7 @@ def create_user(body: UserCreate, db: DbDep, _: AdminDep, response: Response) ->
         name=user.name,
         role=user.role,
         run_id=user.run_id,
+        actor_id=user.actor_id,
         created_at=user.created_at,
         token=token,
     )
@@ -68,4 +75,10 @@ def delete_user(user_id: Annotated[int, Path(ge=1, le=2**31 - 1)], db: DbDep, _:
 @router.get("/me", response_model=Me, responses=responses(401))
 def me(principal: PrincipalDep) -> Me:
     """Who this token belongs to."""
-    return Me(name=principal.name, role=principal.role, run_id=principal.run_id, user_id=principal.user_id)
+    return Me(
+        name=principal.name,
+        role=principal.role,
+        run_id=principal.run_id,
+        user_id=principal.user_id,
+        actor_id=principal.actor_id,
+    )

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import secrets
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Annotated
 
 import numpy as np
@@ -22,6 +22,7 @@ from steady_shared.protocol.codec import ProtocolError, decode
 from steady_shared.protocol.messages import PolicyWeights
 
 from steady_api import lifecycle, models
+from steady_api.auth import Principal
 from steady_api.deps import DbDep, PrincipalDep, RunId, Services, ServicesDep, readable_run
 from steady_api.noise import NoiseReplay, NoiseUnavailable, noise_shape
 from steady_api.schemas import (
@@ -178,23 +179,40 @@ def _conflict(run: models.Run, detail: str) -> HTTPException:
     return HTTPException(409, detail=detail, headers={"X-Steady-State": run.state})
 
 
-def _claim(db: Session, run: models.Run, spec: RunSpec, actor_id: str | None, role: str) -> models.Worker:
+def _claim(
+    db: Session,
+    run: models.Run,
+    spec: RunSpec,
+    actor_id: str | None,
+    role: str,
+    principal: Principal,
+    login: Callable[[str], object],
+) -> models.Worker:
+    """The worker `principal` registers as: its own again, or a new one in a free slot. Nothing is
+    written before every check passed: an actor id held by another robot token is a 409, and so is
+    one without Zenoh credentials (`login` raises), so a refusal takes no slot."""
     # Claims of one run take turns: the transaction's first write is to the run's row (PostgreSQL: a
     # row lock; SQLite: the write lock), held to commit, so the workers read next include every claim
     # committed before. Without it, robots registering at once raced for the same free slot.
     db.execute(update(models.Run).where(models.Run.id == run.id).values(state=models.Run.state))
     workers = db.scalars(select(models.Worker).where(models.Worker.run_id == run.id)).all()
+    robot = principal.user_id if principal.role == "robot" else None
     if actor_id is not None:
         for worker in workers:
             if worker.actor_id == actor_id:
                 if worker.role != role:
                     held = "an evaluation actor" if worker.role == "eval" else "a training slot"
                     raise _conflict(run, f"actor {actor_id} of run {run.id} is {held}, not role {role}")
+                if robot is not None and worker.user_id not in (None, robot):
+                    raise _conflict(run, f"actor {actor_id} of run {run.id} is held by another robot token")
+                login(actor_id)
                 worker.registered = True
+                if worker.user_id is None:
+                    worker.user_id = robot
                 db.commit()
                 return worker
     if role == "eval":
-        return _claim_evaluator(db, run, spec, actor_id, workers)
+        return _claim_evaluator(db, run, spec, actor_id, workers, robot, login)
     taken = {w.slot for w in workers}
     free = [slot for slot in range(spec.workers) if slot not in taken]
     if not free:
@@ -207,11 +225,19 @@ def _claim(db: Session, run: models.Run, spec: RunSpec, actor_id: str | None, ro
     name = actor_id or f"worker-{slot}"
     if actor_id is None and any(w.actor_id == name for w in workers):
         name = f"worker-{slot}-{secrets.token_hex(2)}"
-    return _add_worker(db, run, slot=slot, actor_id=name, role="train", noise_seed=run_slot_seed(spec, slot))
+    login(name)
+    seed = run_slot_seed(spec, slot)
+    return _add_worker(db, run, slot=slot, actor_id=name, role="train", noise_seed=seed, user_id=robot)
 
 
 def _claim_evaluator(
-    db: Session, run: models.Run, spec: RunSpec, actor_id: str | None, workers: Sequence[models.Worker]
+    db: Session,
+    run: models.Run,
+    spec: RunSpec,
+    actor_id: str | None,
+    workers: Sequence[models.Worker],
+    robot: int | None,
+    login: Callable[[str], object],
 ) -> models.Worker:
     """A new evaluation actor: the first slot after the training slots and every worker listed."""
     if not spec.eval.every_steps:
@@ -227,17 +253,19 @@ def _claim_evaluator(
     ids = {w.actor_id for w in workers}
     name = actor_id or next(f"eval-{n}" for n in range(len(workers) + 1) if f"eval-{n}" not in ids)
     slot = max([spec.workers - 1, *(w.slot for w in workers)]) + 1
-    return _add_worker(db, run, slot=slot, actor_id=name, role="eval", noise_seed=0)
+    login(name)
+    return _add_worker(db, run, slot=slot, actor_id=name, role="eval", noise_seed=0, user_id=robot)
 
 
 def _add_worker(
-    db: Session, run: models.Run, *, slot: int, actor_id: str, role: str, noise_seed: int
+    db: Session, run: models.Run, *, slot: int, actor_id: str, role: str, noise_seed: int, user_id: int | None
 ) -> models.Worker:
     """Store a newly registered worker (no steps, episodes or resamples yet) and commit."""
     worker = models.Worker(
         run_id=run.id,
         slot=slot,
         actor_id=actor_id,
+        user_id=user_id,
         role=role,
         noise_seed=noise_seed,
         noise_resamples=0,
@@ -268,11 +296,20 @@ def register_worker(
     spec = RunSpec.from_stored(run.spec)
     actor_id = body.actor_id if body else None
     role = body.role if body else "train"
-    if actor_id is not None:  # with Zenoh security, no slot for an actor id without credentials
-        zenoh_login(services.settings.zenoh_security, actor_id)
+    if principal.role == "robot" and principal.actor_id is not None:  # a token of one actor id
+        if actor_id not in (None, principal.actor_id):
+            raise HTTPException(
+                403, detail=f"this robot token belongs to actor {principal.actor_id}, not {actor_id}"
+            )
+        actor_id = principal.actor_id
+    security = services.settings.zenoh_security
+
+    def login(name: str) -> None:  # with Zenoh security, no slot for an actor id without credentials
+        zenoh_login(security, name)
+
     for attempt in range(3):  # two robots registering at once: the unique (run, slot) decides
         try:
-            worker = _claim(db, run, spec, actor_id, role)
+            worker = _claim(db, run, spec, actor_id, role, principal, login)
             break
         except IntegrityError:
             db.rollback()
