@@ -201,6 +201,10 @@ def test_auth_errors_and_an_unreachable_api(steady: Steady, api: ApiServer) -> N
     assert forbidden.code == EXIT_REFUSED
     assert "403 Forbidden" in forbidden.err
     assert steady("runs", "get", run_id, token=robot).code == EXIT_OK
+    bound = steady(
+        "users", "create", "arm-1", "--role", "robot", "--run-id", run_id, "--actor-id", "worker-2", "--json"
+    )
+    assert bound.code == EXIT_OK and json.loads(bound.out)["actor_id"] == "worker-2", bound.err
 
     assert steady("runs", "get", "no-such-run").code == EXIT_REFUSED
     code = main(["--api-url", "http://127.0.0.1:9", "runs", "list"])

@@ -304,7 +304,7 @@ def run_actor(
         sde_sample_freq=args.sde_sample_freq if args.sde_sample_freq is not None else 0,
         seed=args.noise_seed if args.noise_seed is not None else args.seed,
         role=args.role,
-        protocol=SCHEMA_VERSION,  # PPO/A2C rollouts, obs normalization (4), training credit (5)
+        protocol=SCHEMA_VERSION,  # rollouts, obs normalization (4), training credit (5), fresh commands (6)
     )
     session = open_session(zenoh_settings)
     try:

@@ -381,8 +381,11 @@ def cmd_events(api: ApiClient, args: argparse.Namespace) -> int:
 
 
 def cmd_users_create(api: ApiClient, args: argparse.Namespace) -> int:
-    user = api.post("/users", {"name": args.name, "role": args.role, "run_id": args.run_id})
-    fields = [(k, show(user.get(k))) for k in ("id", "name", "role", "run_id", "token")]
+    body = {"name": args.name, "role": args.role, "run_id": args.run_id}
+    if args.actor_id is not None:
+        body["actor_id"] = args.actor_id
+    user = api.post("/users", body)
+    fields = [(k, show(user.get(k))) for k in ("id", "name", "role", "run_id", "actor_id", "token")]
     _out(args, user, lambda: format_fields(fields))
     return EXIT_OK
 
@@ -490,6 +493,9 @@ def build_parser() -> argparse.ArgumentParser:
     user.add_argument("name")
     user.add_argument("--role", required=True, choices=("admin", "operator", "robot"))
     user.add_argument("--run-id", help="the one run a robot token may use")
+    user.add_argument(
+        "--actor-id", help="the one actor id a robot token registers as (and whose Zenoh login it gets)"
+    )
     return parser
 
 
