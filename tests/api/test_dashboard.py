@@ -85,9 +85,13 @@ def _state(admin: httpx.Client, run_id: str) -> dict[str, Any]:
     return dict(response.json())
 
 
-def _wait_state(admin: httpx.Client, browser: Any, run_id: str, state: str) -> None:
+def _wait_state(admin: httpx.Client, browser: Any, run_id: str, state: str, *later: str) -> None:
+    """The run reaches `state` over REST, then the page shows it, or one of the `later` states the run
+    may have moved on to meanwhile (stopping is brief when no actor is online: under load the page can
+    first show finished; the events list still has to show the transition)."""
     wait_until(lambda: _state(admin, run_id)["state"] == state, 30, f"the run to be {state} over REST")
-    wait_until(lambda: _text(browser, "#run-state") == state, 30, f"the page to show {state}")
+    shown = (state, *later)
+    wait_until(lambda: _text(browser, "#run-state") in shown, 30, f"the page to show {' or '.join(shown)}")
 
 
 def _open_with_token(driver: Any, api: ApiServer, token: str) -> None:
@@ -213,7 +217,7 @@ def test_runs_curves_and_buttons(api: ApiServer, admin: httpx.Client, browser: A
     # Pause, Resume, then the emergency stop, each checked over REST
     for action, state in (("pause", "paused"), ("resume", "running"), ("estop", "stopping")):
         _click(browser, f'#controls button[data-action="{action}"]')
-        _wait_state(admin, browser, run_id, state)
+        _wait_state(admin, browser, run_id, state, *(("finished",) if action == "estop" else ()))
     assert _state(admin, run_id)["estopped"] is True
     wait_until(lambda: "state: running \u2192 stopping" in _text(browser, "#events"), 30, "the estop event")
     assert _state(admin, other["id"])["state"] == "created"
