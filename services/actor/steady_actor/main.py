@@ -22,7 +22,12 @@ from steady_shared.protocol.messages import (
     BoxSpace,
 )
 from steady_shared.signals import stop_event
-from steady_shared.zenoh.session import add_zenoh_arguments, open_session, zenoh_settings_from_args
+from steady_shared.zenoh.session import (
+    add_zenoh_arguments,
+    close_session,
+    open_session,
+    zenoh_settings_from_args,
+)
 
 from steady_actor.control.realtime import RealtimeError, RealtimeSettings
 from steady_actor.control.rollout_loop import RolloutLoop
@@ -346,7 +351,7 @@ def run_actor(
         summary["heavy_modules_loaded"] = sorted(HEAVY_MODULES & set(sys.modules))
         return summary
     finally:
-        session.close()
+        close_session(session)
 
 
 if __name__ == "__main__":

@@ -39,7 +39,7 @@ from steady_shared.protocol.messages import (
     HelloReply,
     LearnerStatus,
 )
-from steady_shared.zenoh.session import open_session
+from steady_shared.zenoh.session import close_session, open_session
 
 from steady_learner import checkpoint
 from steady_learner.algorithm import Algorithm
@@ -147,7 +147,7 @@ class Learner:
         try:
             return self._serve(session, started)
         finally:
-            session.close()
+            close_session(session)
             if self._wal is not None:
                 self._wal.close()
 

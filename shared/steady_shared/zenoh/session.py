@@ -188,6 +188,19 @@ def open_session(settings: ZenohSettings) -> zenoh.Session:
     return zenoh.open(settings.to_config())
 
 
+def close_session(session: zenoh.Session) -> None:
+    """Close `session`; a close that times out (a router frozen or cut off, Zenoh's close.rs) is said on
+    stderr instead of raised, so the process still exits with its own result and summary."""
+    try:
+        session.close()
+    except zenoh.ZError as error:
+        print(
+            f"warning: closing the zenoh session failed ({error}); exiting anyway",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
 def loopback(endpoint: str) -> bool:
     """`endpoint` (PROTO/HOST:PORT, or a unix socket) is reachable from this machine only."""
     protocol, _, address = endpoint.partition("/")

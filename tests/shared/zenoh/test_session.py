@@ -8,6 +8,7 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
 import zenoh
 from steady_shared.zenoh.session import (
     BLOCK_WAIT_KEY,
@@ -64,3 +65,16 @@ def test_a_client_keeps_trying_its_router_until_it_is_up() -> None:
     starter.join()
     routers[0].close()
     assert 0.9 <= waited < CLIENT_CONNECT_TIMEOUT_MS / 1000
+
+
+def test_a_close_that_times_out_is_said_not_raised(capsys: pytest.CaptureFixture[str]) -> None:
+    """A frozen router made an actor's session.close() raise at exit (Zenoh's close timeout) and the
+    actor lost its summary and exit code; close_session says so on stderr and returns."""
+    from steady_shared.zenoh.session import close_session
+
+    class Stuck:
+        def close(self) -> None:
+            raise zenoh.ZError("close operation timed out!")
+
+    close_session(Stuck())  # type: ignore[arg-type]
+    assert "closing the zenoh session failed (close operation timed out!)" in capsys.readouterr().err
