@@ -5,8 +5,9 @@
 #   STEADY_ADMIN_TOKEN=change-me docker compose -f compose.yaml -f compose.secure.yaml up --build
 #
 # A one-shot `certs` service issues the secrets on the first `up` (deploy/compose_certs.sh, with
-# steady-certs) into one volume per service; the api hands each robot its Zenoh password at
-# registration. Robots are named worker-0, worker-1, ... by their replica number: the users the
+# steady-certs) into one volume per service; the api serves HTTPS with a certificate of the same CA
+# (https://127.0.0.1:8000, trust the `secrets-ca` volume's ca.pem) and hands each robot its Zenoh
+# password at registration, over that HTTPS: robots and setup verify the api against the CA. Robots are named worker-0, worker-1, ... by their replica number: the users the
 # certificates were issued for (8 by default). See docs/deployment.md.
 
 x-secrets-ready: &secrets-ready
@@ -38,8 +39,24 @@ services:
   api:
     environment:
       STEADY_ZENOH_SECURITY: /secrets/api
+      STEADY_TLS_CERT: /secrets/api/https-cert.pem
+      STEADY_TLS_KEY: /secrets/api/https-key.pem
     volumes:
       - secrets-api:/secrets/api:ro
+    healthcheck:
+      test:
+        - CMD
+        - python3
+        - -c
+        - "import ssl, urllib.request; urllib.request.urlopen('https://localhost:8000/readyz', timeout=4,
+          context=ssl.create_default_context(cafile='/secrets/api/ca.pem'))"
+
+  setup:
+    environment:
+      STEADY_API_URL: https://api:8000
+      STEADY_API_CA: /secrets/robot/ca.pem
+    volumes:
+      - secrets-robot:/secrets/robot:ro
 
   learner:
     environment:
@@ -49,6 +66,7 @@ services:
 
   robot:
     environment:
+      STEADY_API_URL: https://api:8000  # verified against /secrets/robot/ca.pem
       STEADY_ZENOH_SECURITY: /secrets/robot
       STEADY_ROBOT_PREFIX: worker-
     volumes:

@@ -12,7 +12,8 @@ learner and robots need to join it.
 5. Starts the run (created -> running). A run that is already active is left as it is; a run that is
    over (finished, failed) is an error: `docker compose down -v` starts afresh.
 
-Environment: STEADY_ADMIN_TOKEN, STEADY_API_URL (http://api:8000), STEADY_RUN_SPEC, STEADY_SETUP_DIR
+Environment: STEADY_ADMIN_TOKEN, STEADY_API_URL (http://api:8000; https is verified against
+STEADY_API_CA, the deployment's CA, in the secured compose), STEADY_RUN_SPEC, STEADY_SETUP_DIR
 (/app/setup), STEADY_RUNS_DIR (/app/runs), STEADY_ROUTER (tcp/router:7447), STEADY_API_WAIT_S (120).
 Exit 0 when the run is active and the files are written; 1 with the reason otherwise.
 """
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import ssl
 import sys
 import time
 import urllib.error
@@ -39,10 +41,11 @@ class SetupError(RuntimeError):
 class Api:
     """The few REST calls setup makes (standard library only)."""
 
-    def __init__(self, url: str, token: str, timeout_s: float = 30.0) -> None:
+    def __init__(self, url: str, token: str, timeout_s: float = 30.0, ca_file: str | None = None) -> None:
         self.url = url.rstrip("/")
         self.token = token
         self.timeout_s = timeout_s
+        self.context = ssl.create_default_context(cafile=ca_file) if url.startswith("https:") else None
 
     def call(self, method: str, path: str, body: Any = None, token: str | None = None) -> tuple[int, Any]:
         data = None if body is None else json.dumps(body).encode()
@@ -53,7 +56,7 @@ class Api:
             headers={"Authorization": f"Bearer {token or self.token}", "Content-Type": "application/json"},
         )
         try:
-            with urllib.request.urlopen(request, timeout=self.timeout_s) as response:
+            with urllib.request.urlopen(request, timeout=self.timeout_s, context=self.context) as response:
                 return response.status, json.loads(response.read() or b"null")
         except urllib.error.HTTPError as error:
             try:
@@ -66,7 +69,9 @@ class Api:
         deadline = time.monotonic() + wait_s
         while True:
             try:
-                with urllib.request.urlopen(self.url + "/readyz", timeout=5) as response:
+                with urllib.request.urlopen(
+                    self.url + "/readyz", timeout=5, context=self.context
+                ) as response:
                     if response.status == 200:
                         return
             except (urllib.error.URLError, OSError):
@@ -178,7 +183,11 @@ def main(argv: list[str] | None = None) -> int:
         if not token:
             raise SetupError("STEADY_ADMIN_TOKEN is not set")
         spec = load_spec(spec_path)
-        api = Api(os.environ.get("STEADY_API_URL", "http://api:8000"), token)
+        api = Api(
+            os.environ.get("STEADY_API_URL", "http://api:8000"),
+            token,
+            ca_file=os.environ.get("STEADY_API_CA") or None,
+        )
         api.wait_ready(float(os.environ.get("STEADY_API_WAIT_S", "120")))
         state = setup(
             api,

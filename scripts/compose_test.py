@@ -13,8 +13,8 @@
    restarted by Docker and resumes from its checkpoint (steps and weights versions go on from
    there); an e-stop over REST stops every robot, and none is restarted; robots started again are
    refused by the api (the run is over) and stay down; then `down -v` (unless --keep). With
-   --secure (compose.secure.yaml) also: the router's port speaks TLS with a certificate of the
-   deployment's CA, and the robots are worker-0..N-1.
+   --secure (compose.secure.yaml) also: the router's port and the api speak TLS with certificates of
+   the deployment's CA (the api no plain HTTP), and the robots are worker-0..N-1.
 4. Prints the figures: image sizes, build time, up time, time to first weights.
 
 Standard library only (runs with any python3); needs a Docker engine with the compose plugin.
@@ -120,8 +120,8 @@ def offer_torch_wheel() -> None:
 
 
 class Api:
-    def __init__(self, url: str, token: str) -> None:
-        self.url, self.token = url, token
+    def __init__(self, url: str, token: str, context: ssl.SSLContext | None = None) -> None:
+        self.url, self.token, self.context = url, token, context
 
     def call(self, method: str, path: str, body: Any = None) -> Any:
         request = urllib.request.Request(
@@ -130,7 +130,7 @@ class Api:
             method=method,
             headers={"Authorization": f"Bearer {self.token}", "Content-Type": "application/json"},
         )
-        with urllib.request.urlopen(request, timeout=10) as response:
+        with urllib.request.urlopen(request, timeout=10, context=self.context) as response:
             return json.loads(response.read() or b"null")
 
     def get(self, path: str) -> Any:
@@ -197,7 +197,7 @@ def steps_after(api: Api, wait_s: float) -> tuple[int, int]:
 
 
 def check_dashboard(api: Api) -> None:
-    with urllib.request.urlopen(api.url + "/dashboard", timeout=10) as response:
+    with urllib.request.urlopen(api.url + "/dashboard", timeout=10, context=api.context) as response:
         page = response.read().decode(errors="replace")
     if response.status != 200 or "<html" not in page.lower():
         raise CheckFailed(
@@ -215,6 +215,19 @@ def check_router_tls(compose: Compose, port: int) -> str:
         context.wrap_socket(raw, server_hostname="localhost") as tls,
     ):
         return str(tls.version())
+
+
+def secured_api(compose: Compose, port: int, token: str) -> Api:
+    """With compose.secure.yaml the api serves HTTPS with a certificate of the deployment's CA (the
+    robots verify it before they take their Zenoh password); plain HTTP gets no answer."""
+    ca = compose("exec", "-T", "api", "cat", "/secrets/api/ca.pem", capture=True)
+    try:
+        urllib.request.urlopen(f"http://127.0.0.1:{port}/readyz", timeout=5)
+    except (urllib.error.URLError, OSError):
+        pass
+    else:
+        raise CheckFailed("the secured api answered plain HTTP")
+    return Api(f"https://127.0.0.1:{port}", token, ssl.create_default_context(cadata=ca))
 
 
 def check_pause_resume(api: Api) -> None:
@@ -371,6 +384,9 @@ def main() -> int:
         compose("up", "-d", "--scale", f"robot={args.robots}")
         figures["up_s"] = round(time.monotonic() - started, 1)
         log(f"`up -d` returned after {figures['up_s']} s (router and api healthy, setup done)")
+        if args.secure:
+            api = secured_api(compose, api_port, token)
+            log("the api speaks HTTPS only, with the deployment's certificate")
         run_ = wait_for("the run in the api", lambda: (r := api.run()) and r["state"] == "running" and r, 60)
         log(f"run {run_['id']} is {run_['state']} in the api")
         check_dashboard(api)

@@ -333,6 +333,43 @@ def test_the_secure_learner_and_api_take_the_security_folder(monkeypatch: pytest
     assert "zenoh_security" in ApiSettings.model_fields  # STEADY_ZENOH_SECURITY
 
 
+def test_the_secure_api_serves_https_that_setup_and_robots_verify(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 15 item 7: the robots fetched their Zenoh password from http://api:8000. With
+    compose.secure.yaml the api serves HTTPS with steady-certs' certificate (compose_certs.sh names
+    it for `api`), its healthcheck and setup verify it against the CA, and the robots' URL is https
+    (steady-actor verifies it against its security folder's ca.pem). The api's settings from these
+    files are valid, and the same api without the certificate is refused at start."""
+    from steady_api.settings import ApiSettings
+    from steady_shared.zenoh.certs import HTTPS_CERT_FILE, HTTPS_KEY_FILE, generate
+
+    secure, base = _secure()["services"], _services()
+    api_env = {**base["api"]["environment"], **secure["api"]["environment"]}
+    assert api_env["STEADY_TLS_CERT"] == f"/secrets/api/{HTTPS_CERT_FILE}"
+    assert api_env["STEADY_TLS_KEY"] == f"/secrets/api/{HTTPS_KEY_FILE}"
+    health = secure["api"]["healthcheck"]["test"][-1]
+    assert "https://localhost:8000/readyz" in health and "cafile='/secrets/api/ca.pem'" in health
+    assert secure["setup"]["environment"] == {
+        "STEADY_API_URL": "https://api:8000",
+        "STEADY_API_CA": "/secrets/robot/ca.pem",
+    }
+    assert secure["setup"]["volumes"] == ["secrets-robot:/secrets/robot:ro"]
+    assert secure["robot"]["environment"]["STEADY_API_URL"] == "https://api:8000"
+    certs_script = (ROOT / "deploy" / "compose_certs.sh").read_text()
+    assert "--api-name api" in certs_script and "--api-name localhost" in certs_script
+    generate(tmp_path, robots=1, router_names=("router",), api_names=("api", "localhost"))
+    for name, value in api_env.items():
+        if name.startswith("STEADY_") and name != "STEADY_ADMIN_TOKEN":
+            monkeypatch.setenv(name, str(value).replace("/secrets/api", str(tmp_path / "api")))
+    monkeypatch.setenv("STEADY_ADMIN_TOKEN", "t")
+    assert ApiSettings().tls_cert == tmp_path / "api" / HTTPS_CERT_FILE
+    for name in ("STEADY_TLS_CERT", "STEADY_TLS_KEY"):
+        monkeypatch.delenv(name)
+    with pytest.raises(ValueError, match="would send the passwords in clear"):
+        ApiSettings()
+
+
 def test_the_postgres_profile(monkeypatch: pytest.MonkeyPatch) -> None:
     """`--profile postgres`: the api waits for a healthy PostgreSQL when the profile is on (and only
     then: required false), the database lives in a volume, nothing is published to the host, and

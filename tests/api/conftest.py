@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import signal
+import ssl
 import subprocess
 import sys
 import time
@@ -60,10 +61,17 @@ class ApiServer:
     zenoh_port: int = field(default_factory=free_port)
     process: subprocess.Popen[bytes] | None = None
     starts: int = 0
+    ca_file: Path | None = None
+    """Set when the api serves HTTPS (STEADY_TLS_CERT in env): clients verify it against this CA."""
 
     @property
     def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
+        return f"{'http' if self.ca_file is None else 'https'}://127.0.0.1:{self.port}"
+
+    @property
+    def verify(self) -> Any:
+        """httpx's `verify` for this api: its CA when it serves HTTPS."""
+        return True if self.ca_file is None else ssl.create_default_context(cafile=str(self.ca_file))
 
     @property
     def zenoh_endpoint(self) -> str:
@@ -137,7 +145,7 @@ class ApiServer:
             if self.process.poll() is not None:
                 raise AssertionError(f"the api exited with {self.process.returncode}:\n{self.log()}")
             try:
-                return httpx.get(f"{self.url}/readyz", timeout=1.0).status_code == 200
+                return httpx.get(f"{self.url}/readyz", timeout=1.0, verify=self.verify).status_code == 200
             except httpx.HTTPError:
                 return False
 
@@ -182,7 +190,7 @@ class ApiServer:
 
     def client(self, token: str | None = ADMIN_TOKEN, **kwargs: Any) -> httpx.Client:
         headers = {"Authorization": f"Bearer {token}"} if token is not None else {}
-        return httpx.Client(base_url=self.url, headers=headers, timeout=30.0, **kwargs)
+        return httpx.Client(base_url=self.url, headers=headers, timeout=30.0, verify=self.verify, **kwargs)
 
 
 def start_api(root: Path, **kwargs: Any) -> ApiServer:

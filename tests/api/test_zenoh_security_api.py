@@ -1,6 +1,7 @@
-"""Registration hands a robot its Zenoh credentials when Zenoh security is on, and a compose-style
-run trains through a secured router: the api, an external learner and a robot that joined with only
-the api URL, its token and STEADY_ZENOH_SECURITY (a folder with the CA alone)."""
+"""Registration hands a robot its Zenoh credentials when Zenoh security is on, over HTTPS that the
+robot verifies, and a compose-style run trains through a secured router: the api, an external
+learner and a robot that joined with only the api URL, its token and STEADY_ZENOH_SECURITY (a
+folder with the CA alone)."""
 
 from __future__ import annotations
 
@@ -15,9 +16,10 @@ from pathlib import Path
 import httpx
 import pytest
 from pydantic import ValidationError
+from steady_actor.register import RegistrationError, register, tls_context
 from steady_api.settings import ApiSettings
 from steady_shared.ports import free_port
-from steady_shared.zenoh.certs import generate
+from steady_shared.zenoh.certs import HTTPS_CERT_FILE, HTTPS_KEY_FILE, generate
 from steady_shared.zenoh.security import parse_user_lines
 
 from .conftest import ApiServer, make_token, start_api, wait_until
@@ -68,7 +70,10 @@ def api(tmp_path_factory: pytest.TempPathFactory, secrets: Path) -> Iterator[Api
     try:
         server = start_api(
             root,
+            ca_file=secrets / "ca" / "ca.pem",
             env={
+                "STEADY_TLS_CERT": str(secrets / "api" / HTTPS_CERT_FILE),
+                "STEADY_TLS_KEY": str(secrets / "api" / HTTPS_KEY_FILE),
                 "STEADY_ZENOH_SECURITY": str(secrets / "api"),
                 "STEADY_ZENOH_MODE": "client",
                 "STEADY_ZENOH_CONNECT": json.dumps([ROUTER]),
@@ -96,6 +101,51 @@ def test_security_needs_the_external_executor() -> None:
     with pytest.raises(ValidationError, match="STEADY_EXECUTOR=external"):
         ApiSettings(zenoh_security="/secrets/api", executor="local")
     assert ApiSettings(zenoh_security="/secrets/api", executor="external").zenoh_security == "/secrets/api"
+
+
+def test_passwords_are_never_served_over_plain_http_beyond_loopback(secrets: Path) -> None:
+    """Issue 15 item 7: in compose the robots fetched their Zenoh password from http://api:8000."""
+    api_folder = str(secrets / "api")
+    with pytest.raises(ValidationError, match="would send the passwords in clear"):
+        ApiSettings(zenoh_security=api_folder, executor="external", host="0.0.0.0")
+    cert, key = secrets / "api" / HTTPS_CERT_FILE, secrets / "api" / HTTPS_KEY_FILE
+    https = ApiSettings(
+        zenoh_security=api_folder, executor="external", host="0.0.0.0", tls_cert=cert, tls_key=key
+    )
+    assert https.tls_cert == cert
+    with pytest.raises(ValidationError, match="go together"):
+        ApiSettings(tls_cert=cert)
+    with pytest.raises(ValidationError, match="not a readable file"):
+        ApiSettings(tls_cert=cert, tls_key=secrets / "missing.pem")
+    # the robot's side: with security on it refuses an http api that is not on its own loopback
+    with pytest.raises(RegistrationError, match="over plain HTTP") as refused:
+        tls_context("http://api:8000", None, secured=True)
+    assert not refused.value.retry
+    assert tls_context("http://127.0.0.1:8000", None, secured=True) is None
+    assert tls_context("http://api:8000", None, secured=False) is None
+
+
+def test_robots_verify_the_apis_certificate(
+    api: ApiServer, admin: httpx.Client, secrets: Path, tmp_path: Path
+) -> None:
+    """The api serves HTTPS with steady-certs' certificate: a robot trusting the deployment's CA
+    registers; one trusting another CA, or the system's CAs, is refused for good (no password)."""
+    _run(admin, "tls", workers=1)
+    token = make_token(admin, "robot", "tls", name="r-tls")
+    other = tmp_path / "other"
+    generate(other, robots=0, router_names=("127.0.0.1",))
+    for ca_file in (str(other / "ca" / "ca.pem"), None):
+        context = tls_context(api.url, ca_file, secured=True)
+        with pytest.raises(RegistrationError, match="failed certificate verification") as failed:
+            register(api.url, token, "tls", context=context, timeout_s=10)
+        assert not failed.value.retry
+    plain = api.url.replace("https://", "http://")
+    with pytest.raises(RegistrationError, match="cannot reach"):
+        register(plain, token, "tls", timeout_s=10)
+    assert admin.get("/api/v1/runs/tls/workers").json() == []  # nothing registered so far
+    context = tls_context(api.url, str(secrets / "robot" / "ca.pem"), secured=True)
+    assignment = register(api.url, token, "tls", context=context, timeout_s=10)
+    assert assignment["zenoh"]["user"] == "worker-0" and assignment["zenoh"]["password"]
 
 
 def test_registration_hands_out_the_actors_zenoh_login(

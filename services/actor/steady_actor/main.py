@@ -22,6 +22,7 @@ from steady_shared.protocol.messages import (
     BoxSpace,
 )
 from steady_shared.signals import stop_event
+from steady_shared.zenoh.security import CA_FILE
 from steady_shared.zenoh.session import (
     add_zenoh_arguments,
     close_session,
@@ -148,6 +149,12 @@ def add_registration_arguments(parser: argparse.ArgumentParser) -> None:
         "--token", help="The robot token (visible in `ps`: prefer STEADY_TOKEN or --token-file)."
     )
     group.add_argument("--token-file", type=Path, help="Read the robot token from this file.")
+    group.add_argument(
+        "--api-ca",
+        default=os.environ.get("STEADY_API_CA") or None,
+        help="The CA that signed an https api's certificate (default $STEADY_API_CA, else the Zenoh "
+        "security folder's ca.pem, else the system's CAs).",
+    )
     for kind, what in (
         ("env", "MODULE:FACTORY env"),
         ("import", "env import"),
@@ -192,6 +199,12 @@ def registration_argv(argv: list[str]) -> list[str]:
     known, rest = pre.parse_known_args(argv)
     if not known.api_url:
         return argv
+    security = argparse.ArgumentParser(add_help=False)
+    security.add_argument("--zenoh-security", default=os.environ.get("STEADY_ZENOH_SECURITY") or None)
+    folder = security.parse_known_args(rest)[0].zenoh_security
+    ca_file = known.api_ca
+    if ca_file is None and folder is not None and (Path(folder) / CA_FILE).is_file():
+        ca_file = str(Path(folder) / CA_FILE)
     token = _token(known)
     if not token or not known.run_id:
         raise SystemExit("steady-actor: --api-url needs a token (STEADY_TOKEN, --token-file) and --run-id")
@@ -206,7 +219,14 @@ def registration_argv(argv: list[str]) -> list[str]:
             file=known.allow_file,
         )
         assigned = assignment_args(
-            known.api_url, token, known.run_id, actor_id=known.actor_id, allow=allow, role=known.role
+            known.api_url,
+            token,
+            known.run_id,
+            actor_id=known.actor_id,
+            allow=allow,
+            role=known.role,
+            ca_file=ca_file,
+            secured=folder is not None,
         )
     except AssignmentRefused as error:
         print(f"steady-actor: this robot refuses the assignment: {error}", file=sys.stderr)

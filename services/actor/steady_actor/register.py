@@ -12,12 +12,13 @@ from __future__ import annotations
 import json
 import os
 import re
+import ssl
 import urllib.error
 import urllib.parse
 import urllib.request
 from typing import Any
 
-from steady_shared.zenoh.session import PASSWORD_ENV
+from steady_shared.zenoh.session import PASSWORD_ENV, loopback_host
 
 from steady_actor.allowlist import AllowList, check_assignment
 
@@ -71,6 +72,27 @@ def validate_argv(argv: Any, run_id: str, actor_id: str | None = None, role: str
     return list(argv)
 
 
+def tls_context(api_url: str, ca_file: str | None, *, secured: bool) -> ssl.SSLContext | None:
+    """How this robot talks to the api: https verifies the api's certificate against `ca_file` (the
+    deployment's CA; the system's CAs when None), http gets no context. With Zenoh security on
+    (`secured`) the answer carries this robot's Zenoh password, so plain http is refused unless the
+    api is on this machine's loopback. RegistrationError (for good) otherwise."""
+    parsed = urllib.parse.urlsplit(api_url)
+    if parsed.scheme not in ("http", "https") or not parsed.hostname:
+        raise RegistrationError(f"the api URL must be http(s)://host[:port], got {api_url!r}")
+    if parsed.scheme == "http":
+        if secured and not loopback_host(parsed.hostname):
+            raise RegistrationError(
+                f"Zenoh security is on, and the api at {api_url} would hand this robot its Zenoh "
+                "password over plain HTTP: use https:// (the secured compose serves it) or a loopback api"
+            )
+        return None
+    try:
+        return ssl.create_default_context(cafile=ca_file)
+    except (OSError, ssl.SSLError) as error:
+        raise RegistrationError(f"cannot load the api's CA {ca_file}: {error}") from None
+
+
 def register(
     api_url: str,
     token: str,
@@ -79,8 +101,10 @@ def register(
     *,
     role: str = "train",
     timeout_s: float = 30.0,
+    context: ssl.SSLContext | None = None,
 ) -> dict[str, Any]:
-    """POST the register route and return the Assignment (a dict); RegistrationError on any failure."""
+    """POST the register route and return the Assignment (a dict); RegistrationError on any failure.
+    `context` verifies an https api (tls_context)."""
     if not ID_RE.fullmatch(run_id):
         raise RegistrationError(f"invalid run id {run_id!r}")
     if actor_id is not None and not ID_RE.fullmatch(actor_id):
@@ -104,7 +128,7 @@ def register(
         },
     )
     try:
-        with urllib.request.urlopen(request, timeout=timeout_s) as response:
+        with urllib.request.urlopen(request, timeout=timeout_s, context=context) as response:
             raw = response.read(MAX_RESPONSE_BYTES + 1)
     except urllib.error.HTTPError as error:
         detail = _detail(error)
@@ -115,6 +139,10 @@ def register(
         ) from None
     except (urllib.error.URLError, OSError) as error:
         reason = getattr(error, "reason", error)
+        if isinstance(reason, ssl.SSLCertVerificationError):  # the wrong api, or the wrong CA: for good
+            raise RegistrationError(
+                f"the api at {api_url} failed certificate verification: {reason.verify_message}"
+            ) from None
         raise RegistrationError(f"cannot reach the api at {api_url}: {reason}", retry=True) from None
     if len(raw) > MAX_RESPONSE_BYTES:
         raise RegistrationError("the api's answer is too large")
@@ -144,12 +172,15 @@ def assignment_args(
     *,
     allow: AllowList | None = None,
     role: str = "train",
+    ca_file: str | None = None,
+    secured: bool = False,
 ) -> list[str]:
     """Register with the api (as a training worker, or with role "eval" as an evaluation actor) and
     return the steady-actor arguments of the Assignment, validated and checked against `allow`
     (default: this robot's list from its environment); AssignmentRefused (a ValueError) when the
-    robot will not run what it asks for."""
-    assignment = register(api_url, token, run_id, actor_id, role=role)
+    robot will not run what it asks for. `ca_file` and `secured`: see tls_context."""
+    context = tls_context(api_url, ca_file, secured=secured)
+    assignment = register(api_url, token, run_id, actor_id, role=role, context=context)
     argv = validate_argv(assignment.get("argv"), run_id, actor_id, role)
     check_assignment(argv, allow if allow is not None else AllowList.gather())
     adopt_zenoh_password(assignment)

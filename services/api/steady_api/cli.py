@@ -56,6 +56,8 @@ def serve(settings: ApiSettings) -> int:
         log_level=settings.log_level,
         timeout_graceful_shutdown=3,
         access_log=False,
+        ssl_certfile=None if settings.tls_cert is None else str(settings.tls_cert),
+        ssl_keyfile=None if settings.tls_key is None else str(settings.tls_key),
     )
     return 0
 

@@ -13,6 +13,7 @@ from typing import Literal
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+from steady_shared.zenoh.session import loopback_host
 
 
 class ApiSettings(BaseSettings):
@@ -28,6 +29,10 @@ class ApiSettings(BaseSettings):
     """Address uvicorn binds to."""
     port: int = Field(default=8000, ge=0, le=65535)
     """Port uvicorn binds to."""
+    tls_cert: Path | None = None
+    """HTTPS: the server certificate (PEM; `steady-certs`' api/https-cert.pem). Needs tls_key."""
+    tls_key: Path | None = None
+    """HTTPS: the certificate's private key (PEM; api/https-key.pem)."""
     migrate_on_start: bool = True
     """Run `alembic upgrade head` when the app starts (else run `steady-api migrate` first)."""
     runs_dir: Path = Path("runs")
@@ -102,6 +107,25 @@ class ApiSettings(BaseSettings):
             raise ValueError(
                 "STEADY_ZENOH_SECURITY needs STEADY_EXECUTOR=external: with security every process is a "
                 "client of a steady-router, and local learners are peers of the api"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _tls_pair(self) -> ApiSettings:
+        if (self.tls_cert is None) != (self.tls_key is None):
+            raise ValueError("STEADY_TLS_CERT and STEADY_TLS_KEY go together: set both for HTTPS, or neither")
+        for name, path in (("STEADY_TLS_CERT", self.tls_cert), ("STEADY_TLS_KEY", self.tls_key)):
+            if path is not None and not path.is_file():
+                raise ValueError(f"{name} {path} is not a readable file")
+        return self
+
+    @model_validator(mode="after")
+    def _robot_passwords_need_https(self) -> ApiSettings:
+        if self.zenoh_security is not None and self.tls_cert is None and not loopback_host(self.host):
+            raise ValueError(
+                f"STEADY_ZENOH_SECURITY hands each robot its Zenoh password at registration: serving it "
+                f"over plain HTTP on {self.host} would send the passwords in clear. Set STEADY_TLS_CERT and "
+                "STEADY_TLS_KEY (steady-certs writes api/https-cert.pem and https-key.pem) or bind 127.0.0.1"
             )
         return self
 

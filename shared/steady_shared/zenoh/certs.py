@@ -5,6 +5,7 @@ Zenoh user's password, laid out as the security folders `--zenoh-security` reads
     DIR/router/ca.pem cert.pem key.pem users.txt  the router: its TLS certificate, every user:password
     DIR/learner/ca.pem credentials.txt            the learner's user:password (user `learner`)
     DIR/api/ca.pem credentials.txt robots.txt     the api's user:password, and the robots' it hands out
+    DIR/api/https-cert.pem https-key.pem          the api's HTTPS certificate (STEADY_TLS_CERT / _KEY)
     DIR/robot/ca.pem                              a robot's: the CA only (its password comes from the api)
 
 Robots get users `worker-0` .. `worker-{N-1}`, the actor ids the api gives slots 0..N-1, and
@@ -27,7 +28,9 @@ from pathlib import Path
 
 from steady_shared.zenoh.security import (
     API_USER,
+    CERT_FILE,
     CREDENTIALS_FILE,
+    KEY_FILE,
     LEARNER_USER,
     ROBOTS_FILE,
     USERS_FILE,
@@ -35,6 +38,10 @@ from steady_shared.zenoh.security import (
 )
 
 DEFAULT_ROUTER_NAMES = ("localhost", "127.0.0.1", "router")
+DEFAULT_API_NAMES = ("localhost", "127.0.0.1", "api")
+HTTPS_CERT_FILE = "https-cert.pem"
+HTTPS_KEY_FILE = "https-key.pem"
+"""The api's HTTPS certificate and key in its folder: robots fetch their Zenoh password over it."""
 
 
 def robot_user(slot: int) -> str:
@@ -86,9 +93,16 @@ def make_ca(ca_dir: Path, days: int) -> None:
 
 
 def make_server_cert(
-    ca_dir: Path, out_dir: Path, common_name: str, names: tuple[str, ...], days: int
+    ca_dir: Path,
+    out_dir: Path,
+    common_name: str,
+    names: tuple[str, ...],
+    days: int,
+    files: tuple[str, str] = (CERT_FILE, KEY_FILE),
 ) -> None:
-    """out_dir/cert.pem and key.pem: a TLS server certificate for `names` signed by the CA in ca_dir."""
+    """out_dir/cert.pem and key.pem (or the `files` named): a TLS server certificate for `names`
+    signed by the CA in ca_dir."""
+    cert_file, key_file = files
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
@@ -98,17 +112,17 @@ def make_server_cert(
         )
         _openssl(
             "req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes",
-            "-keyout", str(out_dir / "key.pem"), "-out", "req.csr", "-subj", f"/CN={common_name}",
+            "-keyout", str(out_dir / key_file), "-out", "req.csr", "-subj", f"/CN={common_name}",
             cwd=work,
         )  # fmt: skip
         _openssl(
             "x509", "-req", "-in", "req.csr",
             "-CA", str(ca_dir / "ca.pem"), "-CAkey", str(ca_dir / "ca-key.pem"),
             "-set_serial", str(secrets.randbits(63)), "-days", str(days), "-extfile", "ext.cnf",
-            "-out", str(out_dir / "cert.pem"),
+            "-out", str(out_dir / cert_file),
             cwd=work,
         )  # fmt: skip
-    (out_dir / "key.pem").chmod(0o600)
+    (out_dir / key_file).chmod(0o600)
 
 
 def _lines(pairs: dict[str, str]) -> str:
@@ -116,7 +130,12 @@ def _lines(pairs: dict[str, str]) -> str:
 
 
 def generate(
-    out: Path, robots: int, router_names: tuple[str, ...], days: int = 825, evaluators: int = 1
+    out: Path,
+    robots: int,
+    router_names: tuple[str, ...],
+    days: int = 825,
+    evaluators: int = 1,
+    api_names: tuple[str, ...] = DEFAULT_API_NAMES,
 ) -> dict[str, str]:
     """Write a deployment's security folders under `out` (see the module docstring); returns every
     user's password. Refuses a folder that already holds a CA (rotating keys is a deliberate act)."""
@@ -124,10 +143,15 @@ def generate(
         raise ValueError(f"--robots and --evaluators must be >= 0, got {robots} and {evaluators}")
     if not router_names:
         raise ValueError("the router needs at least one host name or address")
+    if not api_names:
+        raise ValueError("the api needs at least one host name or address")
     if (out / "ca" / "ca.pem").exists():
         raise FileExistsError(f"{out / 'ca' / 'ca.pem'} exists: pick an empty folder")
     make_ca(out / "ca", days)
     make_server_cert(out / "ca", out / "router", "steady-router", router_names, days)
+    make_server_cert(
+        out / "ca", out / "api", "steady-api", api_names, days, files=(HTTPS_CERT_FILE, HTTPS_KEY_FILE)
+    )
     users = {LEARNER_USER: new_password(), API_USER: new_password()}
     robot_users = {robot_user(slot): new_password() for slot in range(robots)}
     robot_users |= {f"eval-{n}": new_password() for n in range(evaluators)}
@@ -151,15 +175,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--robots", type=int, default=8, help="Robot users worker-0..worker-N-1 to issue (default 8)."
     )
-    parser.add_argument(
-        "--router-name",
-        action="append",
-        default=[],
-        metavar="HOST",
-        help="A host name or IP address robots use to reach the router (repeat; default "
-        + ", ".join(DEFAULT_ROUTER_NAMES)
-        + ").",
-    )
+    for server, names in (("router", DEFAULT_ROUTER_NAMES), ("api", DEFAULT_API_NAMES)):
+        parser.add_argument(
+            f"--{server}-name",
+            action="append",
+            default=[],
+            metavar="HOST",
+            help=f"A host name or IP address robots use to reach the {server} (repeat; default "
+            f"{', '.join(names)}).",
+        )
     parser.add_argument(
         "--evaluators", type=int, default=1, help="Evaluation actor users eval-0..eval-E-1 (default 1)."
     )
@@ -167,7 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         names = tuple(args.router_name) or DEFAULT_ROUTER_NAMES
-        generate(args.out, args.robots, names, args.days, args.evaluators)
+        api_names = tuple(args.api_name) or DEFAULT_API_NAMES
+        generate(args.out, args.robots, names, args.days, args.evaluators, api_names)
     except (ValueError, OSError, RuntimeError) as error:
         print(f"steady-certs: {error}", file=sys.stderr)
         return 2

@@ -201,13 +201,18 @@ def close_session(session: zenoh.Session) -> None:
         )
 
 
+def loopback_host(host: str) -> bool:
+    """`host` (a name or address, IPv6 in brackets or not) is this machine's loopback."""
+    host = host.strip("[]")
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
 def loopback(endpoint: str) -> bool:
     """`endpoint` (PROTO/HOST:PORT, or a unix socket) is reachable from this machine only."""
     protocol, _, address = endpoint.partition("/")
     if protocol.startswith("unix"):
         return True
-    host = address.rsplit(":", 1)[0].strip("[]").split("#", 1)[0]
-    return host in ("localhost", "::1") or host.startswith("127.")
+    return loopback_host(address.rsplit(":", 1)[0].split("#", 1)[0])
 
 
 _WARNED: set[str] = set()
