@@ -198,3 +198,32 @@ def test_learner_command_line_parses_back_to_the_spec(tmp_path: Path, exploratio
     assert params.policy_kwargs == {"net_arch": [16, 16]} and params.train_freq == [1, "episode"]
     strategy = run_exploration(learner, params, given)
     assert strategy == spec.exploration_strategy()
+
+
+def test_declared_spaces_reach_the_learner(tmp_path: Path) -> None:
+    """Issue 15: a run's spaces come from its spec, not from whoever says hello first. The stored
+    spec holds the compact form; the learner's --spaces parses back to the same boxes."""
+    from steady_shared.protocol.spaces import RunSpaces
+
+    spaces = {
+        "observation": {"low": [-1, -1, -8], "high": [1, 1, 8]},
+        "action": {"low": -2, "high": 2, "shape": [1]},
+    }
+    spec = RunSpec.model_validate({"name": "spaces", "env": "Pendulum-v1", "spaces": spaces})
+    assert spec.spaces == RunSpaces.parse(spaces).to_json()
+    argv = learner_argv("run-1", spec, tmp_path, "tcp/127.0.0.1:7000", [], ApiSettings())
+    assert settings_from_args(build_parser().parse_args(argv)).spaces == RunSpaces.parse(spaces)
+    plain = RunSpec.model_validate({"name": "no-spaces", "env": "Pendulum-v1"})
+    assert "--spaces" not in learner_argv("run-2", plain, tmp_path, "tcp/127.0.0.1:7000", [], ApiSettings())
+    refused = [
+        ({**spaces, "action": {"low": "-inf", "high": 2, "shape": [1]}}, "non-finite bound"),
+        ({"observation": spaces["observation"]}, "exactly observation and action"),
+        (
+            {**spaces, "observation": {"low": [-i - 1.5 for i in range(20000)], "high": 1e9}},
+            "more than the learner's command",
+        ),
+    ]
+    for bad, match in refused:
+        with pytest.raises(ValidationError, match=match) as error:
+            RunSpec.model_validate({"name": "bad", "env": "Pendulum-v1", "spaces": bad})
+        assert error.value.errors()[0]["loc"] == ("spaces",)

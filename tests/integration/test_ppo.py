@@ -78,7 +78,9 @@ def published(run_dir: Path) -> int:
 def test_two_workers_train_one_round_per_version(processes: Processes, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     rounds = 4
-    learner = ppo_learner(processes, run_dir, "-p", f"n_timesteps={rounds * 2 * STEPS}")
+    # declared spaces (the api's spec field): the model is built before any worker says hello
+    spaces = '{"observation": {"low": [-1, -1, -8], "high": [1, 1, 8]}, "action": {"low": [-2], "high": [2]}}'
+    learner = ppo_learner(processes, run_dir, "-p", f"n_timesteps={rounds * 2 * STEPS}", "--spaces", spaces)
     actors = [processes.actor(f"w{i}", "--control-hz", "200", "--seed", str(i + 1)) for i in range(2)]
     assert wait_exit(learner, 120) == 0
     for actor in actors:

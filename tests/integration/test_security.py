@@ -5,6 +5,7 @@ the training robot through the hello (issue 15): refused, and the training robot
 
 import shutil
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from steady_launcher.processes import start
 from steady_shared.protocol.codec import decode, encode
 from steady_shared.protocol.keys import Keys
 from steady_shared.protocol.messages import ActorHello, BoxSpace, HelloReply
+from steady_shared.protocol.spaces import RunSpaces
 from steady_shared.zenoh.certs import generate
 from steady_shared.zenoh.security import parse_user_lines
 from steady_shared.zenoh.session import ZenohSettings, open_session
@@ -23,23 +25,27 @@ OBS = BoxSpace.of(np.array([-1, -1, -8], np.float32), np.array([1, 1, 8], np.flo
 ACT = BoxSpace.of(np.array([-2], np.float32), np.array([2], np.float32))
 
 
-def forged_hellos(router_endpoint: str, secrets: Path, password: str) -> list[list[HelloReply]]:
-    """worker-1's login says hello as worker-0 (a new incarnation) on worker-0's key and on its own:
-    the replies it gets (retried until the learner is up, for at most 60 s)."""
-    keys = Keys("test")
-    hello = ActorHello(
-        run_id="test",
-        actor_id="worker-0",
-        observation_space=OBS,
-        action_space=ACT,
-        control_hz=0.0,
-        exploration="auto",
-        sde_sample_freq=0,
-        seed=0,
-        incarnation=987654321,
-        resend_window=64,
-        protocol=5,
-    )
+FORGED = ActorHello(
+    run_id="test",
+    actor_id="worker-0",
+    observation_space=OBS,
+    action_space=ACT,
+    control_hz=0.0,
+    exploration="auto",
+    sde_sample_freq=0,
+    seed=0,
+    incarnation=987654321,
+    resend_window=64,
+    protocol=5,
+)
+"""worker-0's hello with a new incarnation, as another login would forge it."""
+
+
+def hello_replies(
+    router_endpoint: str, secrets: Path, password: str, asks: list[tuple[str, ActorHello]]
+) -> list[list[HelloReply]]:
+    """worker-1's login asks each (key, hello): the replies it gets, asked again until the last ask
+    has an answer (the learner is up) or 60 s have passed."""
     settings = ZenohSettings(
         mode="client",
         connect=(router_endpoint,),
@@ -56,9 +62,9 @@ def forged_hellos(router_endpoint: str, secrets: Path, password: str) -> list[li
                     for r in session.get(key, payload=encode(hello), timeout=2.0)
                     if r.ok
                 ]
-                for key in (keys.hello_from("worker-0"), keys.hello_from("worker-1"), keys.hello())
+                for key, hello in asks
             ]
-            if replies[1] or time.monotonic() > deadline:
+            if replies[-1] or time.monotonic() > deadline:
                 return replies
             time.sleep(0.5)
 
@@ -84,6 +90,7 @@ def test_training_runs_with_zenoh_security_on(processes: Processes, tmp_path: Pa
     run_dir = tmp_path / "run"
     learner_args = ["--run-id", "test", "--torch-threads", "1", "-p", "learning_starts=50"]
     learner_args += ["-p", "n_timesteps=300", "-p", "policy_kwargs=dict(net_arch=[16])"]
+    learner_args += ["--spaces", RunSpaces(OBS, ACT).dumps()]  # declared: no hello can fix others
     learner = start(
         "learner",
         "steady_learner.main",
@@ -91,6 +98,16 @@ def test_training_runs_with_zenoh_security_on(processes: Processes, tmp_path: Pa
         logs,
         {"STEADY_ZENOH_SECURITY": str(secrets / "learner")},
     )
+    processes.children.append(learner)
+    # before the training robot: worker-1's own hello with other spaces does not fix the run's spaces
+    # (it did: the real robot was then refused, "spaces differ")
+    other_spaces = replace(
+        FORGED, actor_id="worker-1", observation_space=BoxSpace.of(-np.ones(5), np.ones(5))
+    )
+    asks = [(Keys("test").hello_from("worker-1"), other_spaces)]
+    [refused] = hello_replies(router_endpoint, secrets, passwords["worker-1"], asks)
+    assert len(refused) == 1 and not refused[0].accepted
+    assert "differ from this run's declared" in refused[0].reason
     actor_args = ["--run-id", "test", "--actor-id", "worker-0", "--env", "Pendulum-v1"]
     actor = start(
         "worker-0",
@@ -103,8 +120,16 @@ def test_training_runs_with_zenoh_security_on(processes: Processes, tmp_path: Pa
             "STEADY_ZENOH_PASSWORD": password,
         },
     )
-    processes.children += [learner, actor]
-    on_own_key, on_victims_key, on_shared_key = forged_hellos(router_endpoint, secrets, passwords["worker-1"])
+    processes.children.append(actor)
+    keys = Keys("test")
+    asks = [
+        (keys.hello_from("worker-0"), FORGED),
+        (keys.hello(), FORGED),
+        (keys.hello_from("worker-1"), FORGED),
+    ]
+    on_own_key, on_shared_key, on_victims_key = hello_replies(
+        router_endpoint, secrets, passwords["worker-1"], asks
+    )
     assert on_own_key == [] and on_shared_key == []  # the router lets worker-1 ask only its own key
     assert len(on_victims_key) == 1 and not on_victims_key[0].accepted  # the learner: not its key's actor
     assert "asked on 'worker-1'" in on_victims_key[0].reason
@@ -117,6 +142,7 @@ def test_training_runs_with_zenoh_security_on(processes: Processes, tmp_path: Pa
     assert counters.get("transport/incarnations", 0) == 0  # worker-0's stream was never reset
     assert counters.get("transport/stale_incarnation", 0) == 0
     assert counters["transport/rejected/key_mismatch"] >= 1
+    assert counters["transport/rejected/space_mismatch"] == 1
     assert "secured by" in (logs / "router.log").read_text()
 
 

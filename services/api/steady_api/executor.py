@@ -23,6 +23,7 @@ from typing import IO, Any, Protocol
 
 from steady_shared.params.run import ON_POLICY, options_for
 from steady_shared.ports import free_port
+from steady_shared.protocol.spaces import RunSpaces
 
 from steady_api.settings import ApiSettings
 from steady_api.spec import ON_POLICY_STRATEGIES, RunSpec
@@ -143,6 +144,8 @@ def learner_argv(
         if "sde_sample_freq" not in given and spec.exploration.params.get("sample_freq") not in (None, 0):
             # PPO/A2C resample as sde_sample_freq says: the strategy's sample_freq is that key
             argv += ["-p", f"sde_sample_freq={spec.exploration_strategy().sample_freq}"]
+    if spec.spaces is not None:
+        argv += ["--spaces", RunSpaces.parse(spec.spaces).dumps()]
     argv += ["--exploration", spec.exploration_name]
     for key, param in spec.exploration.params.items():
         argv += ["-e", f"{key}={yaml_value(param)}"]

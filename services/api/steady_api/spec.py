@@ -23,6 +23,7 @@ no longer validates (written by an older api) is read with `read_stored`, which 
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 from collections.abc import Callable, Mapping
@@ -58,6 +59,7 @@ from steady_shared.params.run import (
 )
 from steady_shared.params.sac import RUN_SPEC_REFUSED, HyperparamError, ZooParams, check_exploration
 from steady_shared.params.td3 import TD3Params, check_td3_exploration
+from steady_shared.protocol.spaces import RunSpaces
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +70,8 @@ distribution: a gSDE matrix per worker, or SB3's diagonal Gaussian)."""
 API_REFUSED = RUN_SPEC_REFUSED
 """Hyperparameters the learner takes that a run spec sets elsewhere."""
 
+MAX_SPACES_CHARS = 64_000
+"""A run's declared spaces travel on the learner's command line: at most this much JSON."""
 NO_NUL = r"^[^\x00]*$"
 """Free text the database stores or searches for: anything but NUL, which PostgreSQL's text types
 cannot hold (refused on every backend alike)."""
@@ -302,6 +306,13 @@ class RunSpec(_Model):
         "its keys (history, continuity_penalty,weight=W, time_feature[,max_steps=N]; the actor checks "
         "the names and keys).",
     )
+    spaces: dict[str, JsonValue] | None = Field(
+        default=None,
+        description="The run's observation and action spaces, declared before any robot says hello: "
+        'e.g. {"observation": {"low": -8, "high": 8, "shape": [3]}, "action": {"low": [-2], "high": [2]}} '
+        '("inf" / "-inf" for unbounded observation elements). A robot that announces other spaces is '
+        "refused. Left out: the first robot the learner accepts fixes them.",
+    )
     algorithm: str = _run_field("algorithm")
     hyperparams: SACHyperparams | PPOHyperparams | A2CHyperparams = Field(
         default_factory=dict,
@@ -357,6 +368,19 @@ class RunSpec(_Model):
     @field_serializer("hyperparams")
     def _given_hyperparams(self, value: _Hyperparams) -> dict[str, Any]:
         return value.given()
+
+    @field_validator("spaces")
+    @classmethod
+    def _spaces(cls, value: dict[str, JsonValue] | None) -> dict[str, JsonValue] | None:
+        if value is None:
+            return None
+        text = RunSpaces.parse(value).dumps()  # SpacesError (a ValueError) names the field
+        if len(text) > MAX_SPACES_CHARS:
+            raise ValueError(
+                f"the spaces take {len(text)} characters as JSON, more than the learner's command line "
+                f"takes ({MAX_SPACES_CHARS}): give uniform bounds as one number with a shape"
+            )
+        return dict(json.loads(text))
 
     @field_validator("control_hz")
     @classmethod

@@ -93,6 +93,7 @@ class Learner:
             ),
             max_actors=settings.max_actors,
             refusal=algorithm.refusal,
+            spaces=settings.spaces,
         )
         algorithm.count = self.ingest.count
         self.presence = ActorPresence(self.keys, settings.drain_timeout_s)

@@ -21,6 +21,7 @@ from steady_shared.params.run import (
     TRAIN_MODES,
     add_run_arguments,
 )
+from steady_shared.protocol.spaces import RunSpaces
 from steady_shared.zenoh.session import ZenohSettings, add_zenoh_arguments, zenoh_settings_from_args
 
 DEFAULT_MAX_MESSAGE_BYTES = 1024 * 1024
@@ -79,6 +80,9 @@ class LearnerSettings:
     in the action space instead."""
     max_actors: int = 256
     """Most distinct actor ids the run admits; later ones are refused with a reason."""
+    spaces: RunSpaces | None = None
+    """The run's declared observation and action spaces (`--spaces`): a hello announcing others is
+    refused. None: the first accepted hello fixes them (logged)."""
     max_pending_queries: int = 64
     """Queries (hellos, latest weights) waiting for the inbox; more are answered "busy" at once."""
     inbox_queue_batches: int = 256
@@ -212,6 +216,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="PPO/A2C: refuse batches with an action beyond this magnitude (default 1e6).",
     )
     parser.add_argument("--max-actors", type=int, default=256, help="Most actor ids the run admits.")
+    parser.add_argument(
+        "--spaces",
+        default=None,
+        metavar="JSON|FILE",
+        help="The run's observation and action spaces, as JSON or a JSON file (steady_shared.protocol."
+        'spaces: {"observation": {"low": -8, "high": 8, "shape": [3]}, "action": {...}}). Hellos that '
+        "announce other spaces are refused; without it the first accepted hello fixes them.",
+    )
     parser.add_argument("--max-pending-queries", type=int, default=64)
     parser.add_argument("--inbox-queue-batches", type=int, default=256)
     parser.add_argument(
@@ -278,6 +290,7 @@ def settings_from_args(args: argparse.Namespace) -> LearnerSettings:
         max_abs_reward=args.max_abs_reward,
         max_abs_action=args.max_abs_action,
         max_actors=args.max_actors,
+        spaces=None if args.spaces is None else RunSpaces.load(args.spaces),
         max_pending_queries=args.max_pending_queries,
         inbox_queue_batches=args.inbox_queue_batches,
         max_spilled_batches=args.max_spilled_batches,

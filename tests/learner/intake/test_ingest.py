@@ -10,6 +10,7 @@ from steady_learner.intake.bounds import ValueBounds
 from steady_learner.intake.ingest import Ingest
 from steady_shared.protocol.codec import encode
 from steady_shared.protocol.messages import ActorHello, BoxSpace, EpisodeReport, TransitionBatch
+from steady_shared.protocol.spaces import RunSpaces
 
 OBS = BoxSpace.of(np.full(3, -np.inf), np.full(3, np.inf))
 ACT = BoxSpace.of(np.full(1, -2.0), np.full(1, 2.0))
@@ -86,6 +87,26 @@ def test_actor_with_other_spaces_is_refused_and_the_run_keeps_its_spaces(ingest:
     assert admission.hello is not None and "differ" in admission.reason
     assert "a1" not in ingest.actors and ingest.action_space == ACT
     assert ingest.counters["transport/rejected/space_mismatch"] == 1
+
+
+def test_declared_spaces_refuse_even_the_first_hello_that_differs() -> None:
+    """Issue 15: without declared spaces the first accepted hello fixes them (any login could, and
+    the real robot was then refused); with --spaces no hello can, and a checkpoint of other spaces
+    is refused too."""
+    declared = Ingest("run", max_message_bytes=1 << 20, spaces=RunSpaces(OBS, ACT))
+    assert (declared.observation_space, declared.action_space) == (OBS, ACT)  # before any hello
+    other = BoxSpace.of(np.full(1, -1.0), np.full(1, 1.0))
+    first = declared.admit(hello("intruder", act=other))
+    assert "differ from this run's declared" in first.reason and declared.action_space == ACT
+    assert declared.admit(hello("a0")).reason == ""
+    assert declared.counters["transport/rejected/space_mismatch"] == 1
+    with pytest.raises(
+        ValueError, match=r"not the run's declared --spaces: action \[1\] \(declared \[1\], bounds"
+    ):
+        declared.fix_spaces(OBS, other)
+    trusting = Ingest("run", max_message_bytes=1 << 20)  # no declaration: the first hello decides
+    assert trusting.admit(hello("intruder", act=other)).reason == ""
+    assert "differ" in trusting.admit(hello("a0")).reason
 
 
 @pytest.mark.parametrize(

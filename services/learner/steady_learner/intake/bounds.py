@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from steady_shared.protocol.messages import BoxSpace, TransitionBatch
+from steady_shared.protocol.messages import TransitionBatch
 
 DEFAULT_MAX_ABS_OBSERVATION = 1e6
 DEFAULT_MAX_ABS_REWARD = 1e6
@@ -64,17 +64,3 @@ class ValueBounds:
                     f"transition_batch.{field}: {outside} value{'s' if outside != 1 else ''} beyond this "
                     f"run's bound of {bound:g} in magnitude (largest {largest:g})"
                 )
-
-
-def action_space_problem(space: BoxSpace) -> str:
-    """Why SAC cannot use this action space ("" if it can): every bound must be finite and low < high,
-    because actions are rescaled from [low, high] to [-1, 1]."""
-    low, high = np.asarray(space.low), np.asarray(space.high)
-    if not (np.isfinite(low).all() and np.isfinite(high).all()):
-        bad = int(np.count_nonzero(~np.isfinite(low)) + np.count_nonzero(~np.isfinite(high)))
-        return f"action space has {bad} non-finite bound{'s' if bad != 1 else ''} (SAC needs finite bounds)"
-    if (equal := int(np.count_nonzero(low >= high))) > 0:
-        return f"action space has low == high at {equal} position{'s' if equal != 1 else ''} (empty range)"
-    if low.size == 0:
-        return "action space has no dimensions"
-    return ""

@@ -23,9 +23,10 @@ from typing import Protocol
 
 from steady_shared.protocol.codec import ProtocolError, check_batch_against_spaces, decode
 from steady_shared.protocol.messages import ActorHello, BoxSpace, EpisodeReport, TransitionBatch
+from steady_shared.protocol.spaces import RunSpaces, action_space_problem
 from steady_shared.ratelog import RateLimitedLog
 
-from steady_learner.intake.bounds import OutOfBounds, ValueBounds, action_space_problem
+from steady_learner.intake.bounds import OutOfBounds, ValueBounds
 from steady_learner.intake.sequence import (
     ActorSequence,
     Decision,
@@ -112,6 +113,7 @@ class Ingest:
         max_actors: int = DEFAULT_MAX_ACTORS,
         journal: Journal | None = None,
         refusal: Callable[[ActorHello], str] | None = None,
+        spaces: RunSpaces | None = None,
     ) -> None:
         self.run_id = run_id
         self.exploration = exploration
@@ -122,8 +124,11 @@ class Ingest:
         self.refusal = refusal
         """The run's algorithm's own reason to refuse a hello ("" for none), asked after every other
         check (`Algorithm.refusal`)."""
-        self.observation_space: BoxSpace | None = None
-        self.action_space: BoxSpace | None = None
+        self.declared = spaces
+        """The spaces the run declared (`--spaces`): every hello must announce them. None: the first
+        accepted hello fixes them (trust on first use)."""
+        self.observation_space: BoxSpace | None = None if spaces is None else spaces.observation
+        self.action_space: BoxSpace | None = None if spaces is None else spaces.action
         self.actors: dict[str, ActorHello] = {}
         """Actors admitted by this process (a restarted learner waits for each hello again)."""
         self.sequences: dict[str, ActorSequence] = {}
@@ -135,8 +140,12 @@ class Ingest:
 
     # -- handshake -------------------------------------------------------------------------------
     def fix_spaces(self, observation_space: BoxSpace, action_space: BoxSpace) -> None:
-        """Set the run's spaces (from the first actor, a checkpoint or the journal)."""
+        """Set the run's spaces (from a checkpoint); ValueError when they are not the declared ones."""
         with self._lock:
+            if self.declared is not None and (
+                wrong := self.declared.differences(observation_space, action_space)
+            ):
+                raise ValueError(f"the checkpoint's spaces are not the run's declared --spaces: {wrong}")
             self.observation_space, self.action_space = observation_space, action_space
 
     def admit(self, payload: bytes, key_actor: str | None = None) -> Admission:
@@ -164,6 +173,13 @@ class Ingest:
                             hello, self._reject("journal_error", f"hello not stored, ask again: {error}")
                         )
                 self.observation_space, self.action_space = hello.observation_space, hello.action_space
+                log.info(
+                    "run spaces fixed by actor %s's hello: observation %s, action %s (no --spaces "
+                    "declared: the first accepted hello decides; declare them to refuse any other)",
+                    hello.actor_id,
+                    list(hello.observation_space.shape),
+                    list(hello.action_space.shape),
+                )
             state = self.sequences.get(hello.actor_id)
             if state is None:
                 state = self.sequences[hello.actor_id] = ActorSequence(incarnation=hello.incarnation)
@@ -201,6 +217,7 @@ class Ingest:
                 "space_mismatch",
                 f"actor {hello.actor_id} announced observation {hello.observation_space.shape} / action "
                 f"{hello.action_space.shape} spaces that differ from this run's "
+                f"{'declared ' if self.declared is not None else ''}"
                 f"{self.observation_space.shape} / {self.action_space.shape} (bounds included)",
             )
         if hello.actor_id not in self.sequences and len(self.sequences) >= self.max_actors:
