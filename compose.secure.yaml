@@ -20,6 +20,8 @@ services:
     init: true
     entrypoint: ["/app/deploy/compose_certs.sh"]
     command: []
+    environment:
+      STEADY_ROBOTS: ${STEADY_ROBOTS:-8}  # robot users worker-0 .. worker-{N-1}
     volumes:
       - secrets-ca:/secrets/ca
       - secrets-router:/secrets/router
@@ -55,6 +57,9 @@ services:
     environment:
       STEADY_API_URL: https://api:8000
       STEADY_API_CA: /secrets/robot/ca.pem
+      # the robots' token may register only as the users steady-certs issued: worker-0 .. worker-{N-1}
+      STEADY_ROBOT_POOL: worker-
+      STEADY_ROBOTS: ${STEADY_ROBOTS:-8}
     volumes:
       - secrets-robot:/secrets/robot:ro
 

@@ -12,8 +12,10 @@ learner and robots need to join it.
 5. Starts the run (created -> running). A run that is already active is left as it is; a run that is
    over (finished, failed) is an error: `docker compose down -v` starts afresh.
 
-Environment: STEADY_ADMIN_TOKEN, STEADY_API_URL (http://api:8000; https is verified against
-STEADY_API_CA, the deployment's CA, in the secured compose), STEADY_RUN_SPEC, STEADY_SETUP_DIR
+Environment: STEADY_ROBOT_POOL and STEADY_ROBOTS (the robot token's actor_pool: PREFIX0 ..
+PREFIX{N-1}; compose.secure.yaml sets worker- and 8), STEADY_ADMIN_TOKEN, STEADY_API_URL
+(http://api:8000; https is verified against STEADY_API_CA, the deployment's CA, in the secured
+compose), STEADY_RUN_SPEC, STEADY_SETUP_DIR
 (/app/setup), STEADY_RUNS_DIR (/app/runs), STEADY_ROUTER (tcp/router:7447), STEADY_API_WAIT_S (120).
 Exit 0 when the run is active and the files are written; 1 with the reason otherwise.
 """
@@ -128,14 +130,28 @@ def ensure_run(api: Api, spec: dict[str, Any]) -> dict[str, Any]:
     return dict(body)
 
 
-def ensure_robot_token(api: Api, run_id: str, path: Path) -> None:
+def robot_pool() -> list[str] | None:
+    """The actor ids the robots' token may register as: STEADY_ROBOT_POOL (a prefix) with
+    STEADY_ROBOTS of them (compose.secure.yaml: worker-0 .. worker-7, the users steady-certs issued);
+    None without STEADY_ROBOT_POOL (any free slot)."""
+    prefix = os.environ.get("STEADY_ROBOT_POOL")
+    if not prefix:
+        return None
+    count = int(os.environ.get("STEADY_ROBOTS", "8"))
+    if not 1 <= count <= 256:
+        raise SetupError(f"STEADY_ROBOTS must be 1..256, got {count}")
+    return [f"{prefix}{n}" for n in range(count)]
+
+
+def ensure_robot_token(api: Api, run_id: str, path: Path, pool: list[str] | None = None) -> None:
     if path.is_file():
         status, me = api.call("GET", "/api/v1/me", token=path.read_text().strip())
-        if status == 200 and me.get("run_id") == run_id:
+        if status == 200 and me.get("run_id") == run_id and me.get("actor_pool") == pool:
             return
-    status, body = api.call(
-        "POST", "/api/v1/users", {"name": "compose-robots", "role": "robot", "run_id": run_id}
-    )
+    body: dict[str, Any] = {"name": "compose-robots", "role": "robot", "run_id": run_id}
+    if pool is not None:
+        body["actor_pool"] = pool
+    status, body = api.call("POST", "/api/v1/users", body)
     if status != 201:
         raise SetupError(f"the api refused a robot token for run {run_id} ({status}): {body}")
     write_private(path, body["token"])
@@ -162,7 +178,7 @@ def setup(api: Api, spec: dict[str, Any], setup_dir: Path, runs_dir: str, router
             "or give the spec another run_id"
         )
     setup_dir.mkdir(parents=True, exist_ok=True)
-    ensure_robot_token(api, run_id, setup_dir / "robot.token")
+    ensure_robot_token(api, run_id, setup_dir / "robot.token", robot_pool())
     command = learner_command(spec, f"{runs_dir.rstrip('/')}/{run_id}", router)
     write_private(setup_dir / "learner.json", json.dumps(command))
     write_private(setup_dir / "run_id", run_id)

@@ -353,7 +353,10 @@ def test_the_secure_api_serves_https_that_setup_and_robots_verify(
     assert secure["setup"]["environment"] == {
         "STEADY_API_URL": "https://api:8000",
         "STEADY_API_CA": "/secrets/robot/ca.pem",
+        "STEADY_ROBOT_POOL": "worker-",  # the robots' token: only the ids steady-certs issued
+        "STEADY_ROBOTS": "${STEADY_ROBOTS:-8}",
     }
+    assert secure["certs"]["environment"] == {"STEADY_ROBOTS": "${STEADY_ROBOTS:-8}"}
     assert secure["setup"]["volumes"] == ["secrets-robot:/secrets/robot:ro"]
     assert secure["robot"]["environment"]["STEADY_API_URL"] == "https://api:8000"
     certs_script = (ROOT / "deploy" / "compose_certs.sh").read_text()

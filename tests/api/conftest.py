@@ -268,8 +268,11 @@ def make_run(client: httpx.Client, **spec: Any) -> dict[str, Any]:
     return result
 
 
-def make_token(client: httpx.Client, role: str, run_id: str | None = None, name: str = "t") -> str:
-    response = client.post("/api/v1/users", json={"name": name, "role": role, "run_id": run_id})
+def make_token(
+    client: httpx.Client, role: str, run_id: str | None = None, name: str = "t", **fields: Any
+) -> str:
+    """A new user's token; `fields` are further UserCreate fields (actor_id, actor_pool)."""
+    response = client.post("/api/v1/users", json={"name": name, "role": role, "run_id": run_id, **fields})
     assert response.status_code == 201, response.text
     token: str = response.json()["token"]
     return token

@@ -98,6 +98,31 @@ def test_a_second_up_reuses_the_token_and_leaves_the_run_running(api: ApiServer,
         assert len(admin.get("/api/v1/users").json()) == users
 
 
+def test_the_secured_setup_names_the_robots_pool(
+    api: ApiServer, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """compose.secure.yaml's STEADY_ROBOT_POOL: the robots' token registers only as the users
+    steady-certs issued (worker-0 .. worker-{N-1}); a second `up` with another pool makes a new token."""
+    monkeypatch.setenv("STEADY_ROBOT_POOL", "worker-")
+    monkeypatch.setenv("STEADY_ROBOTS", "2")
+    assert _setup(api, tmp_path, "compose-pool") == "running"
+    token = (tmp_path / "robot.token").read_text()
+    first = actor_parser().parse_args(assignment_args(api.url, token, "compose-pool"))
+    assert first.actor_id == "worker-0"
+    with api.client(token) as robot:
+        assert robot.get("/api/v1/me").json()["actor_pool"] == ["worker-0", "worker-1"]
+        second = robot.post("/api/v1/runs/compose-pool/workers/register", json={}).json()
+        assert second["actor_id"] == "worker-1"  # worker-0 was taken just above
+        outside = robot.post("/api/v1/runs/compose-pool/workers/register", json={"actor_id": "worker-2"})
+        assert outside.status_code == 403
+    monkeypatch.setenv("STEADY_ROBOTS", "3")
+    assert _setup(api, tmp_path, "compose-pool") == "running"
+    assert (tmp_path / "robot.token").read_text() != token
+    monkeypatch.setenv("STEADY_ROBOTS", "0")
+    with pytest.raises(compose_setup.SetupError, match=r"STEADY_ROBOTS must be 1\.\.256"):
+        _setup(api, tmp_path, "compose-pool")
+
+
 def test_a_run_that_is_over_is_an_error_naming_the_way_out(api: ApiServer, tmp_path: Path) -> None:
     assert _setup(api, tmp_path, "compose-c") == "running"
     token = (tmp_path / "robot.token").read_text()

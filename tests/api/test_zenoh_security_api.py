@@ -54,7 +54,7 @@ def _stop(process: subprocess.Popen[bytes]) -> None:
 @pytest.fixture(scope="module")
 def secrets(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("secrets")
-    generate(out, robots=1, router_names=("127.0.0.1",))
+    generate(out, robots=4, router_names=("127.0.0.1",))
     return out
 
 
@@ -131,7 +131,7 @@ def test_robots_verify_the_apis_certificate(
     """The api serves HTTPS with steady-certs' certificate: a robot trusting the deployment's CA
     registers; one trusting another CA, or the system's CAs, is refused for good (no password)."""
     _run(admin, "tls", workers=1)
-    token = make_token(admin, "robot", "tls", name="r-tls")
+    token = make_token(admin, "robot", "tls", name="r-tls", actor_pool=["worker-0"])
     other = tmp_path / "other"
     generate(other, robots=0, router_names=("127.0.0.1",))
     for ca_file in (str(other / "ca" / "ca.pem"), None):
@@ -152,7 +152,8 @@ def test_registration_hands_out_the_actors_zenoh_login(
     api: ApiServer, admin: httpx.Client, secrets: Path
 ) -> None:
     _run(admin, "login", workers=2)
-    with api.client(make_token(admin, "robot", "login", name="r-login")) as robot:
+    token = make_token(admin, "robot", "login", name="r-login", actor_pool=["worker-0", "arm-7"])
+    with api.client(token) as robot:
         assignment = robot.post("/api/v1/runs/login/workers/register", json={}).json()
         refused = robot.post("/api/v1/runs/login/workers/register", json={"actor_id": "arm-7"})
     password = parse_user_lines(secrets / "api" / "robots.txt")["worker-0"]
@@ -167,32 +168,61 @@ def test_registration_hands_out_the_actors_zenoh_login(
 
 def test_one_robot_token_cannot_register_as_another_robot(api: ApiServer, admin: httpx.Client) -> None:
     """Issue 15: any robot token of a run registered as worker-1 and was handed worker-1's Zenoh
-    password. A token bound to an actor id registers only as it; an actor id one token holds is
-    refused to every other robot token, before any slot is taken; a refusal takes no slot."""
-    _run(admin, "identity", workers=3)
-    first = make_token(admin, "robot", "identity", name="pool-a")
-    second = make_token(admin, "robot", "identity", name="pool-b")
-    bound = admin.post(
-        "/api/v1/users", json={"name": "arm", "role": "robot", "run_id": "identity", "actor_id": "worker-0"}
+    password, a login valid in every run. With Zenoh security a robot token names its actor ids: one
+    (actor_id) or a pool the operator names (actor_pool). It registers only as those; an id another
+    token of the run registered, or one bound to another token anywhere, is refused before any slot
+    is taken; a token that names none is refused."""
+    _run(admin, "identity", workers=4)
+    arm = make_token(admin, "robot", "identity", name="arm", actor_id="worker-3")
+    fleet = make_token(
+        admin, "robot", "identity", name="fleet", actor_pool=["worker-1", "worker-2", "worker-3", "w-9"]
     )
-    assert bound.status_code == 201 and bound.json()["actor_id"] == "worker-0"
-    with api.client(bound.json()["token"]) as arm:
-        assert arm.get("/api/v1/me").json()["actor_id"] == "worker-0"
-        other = arm.post("/api/v1/runs/identity/workers/register", json={"actor_id": "worker-1"})
-        assert other.status_code == 403 and "belongs to actor worker-0" in other.json()["detail"]
-        own = arm.post("/api/v1/runs/identity/workers/register", json={}).json()
-        assert own["actor_id"] == "worker-0" and own["zenoh"]["user"] == "worker-0"
-    with api.client(first) as robot_a, api.client(second) as robot_b:
-        taken = robot_b.post("/api/v1/runs/identity/workers/register", json={"actor_id": "worker-0"})
-        assert taken.status_code == 409 and "held by another robot token" in taken.json()["detail"]
-        assert "password" not in taken.text
-        # worker-1 has no Zenoh credentials (steady-certs issued one): refused, and no slot taken
-        refused = robot_a.post("/api/v1/runs/identity/workers/register", json={})
-        assert refused.status_code == 409 and "no Zenoh credentials for actor worker-1" in refused.text
+    other = make_token(admin, "robot", "identity", name="other", actor_pool=["worker-1"])
+    anyone = make_token(admin, "robot", "identity", name="anyone")
+    register = "/api/v1/runs/identity/workers/register"
+    with api.client(arm) as robot:
+        assert robot.get("/api/v1/me").json()["actor_id"] == "worker-3"
+        refused = robot.post(register, json={"actor_id": "worker-1"})
+        assert refused.status_code == 403 and "belongs to actor worker-3" in refused.json()["detail"]
+        own = robot.post(register, json={}).json()
+        assert own["actor_id"] == "worker-3" and own["zenoh"]["user"] == "worker-3"
+    with api.client(other) as robot:
+        assert robot.get("/api/v1/me").json()["actor_pool"] == ["worker-1"]
+        assert robot.post(register, json={}).json()["actor_id"] == "worker-1"  # its pool's first id
+    with api.client(fleet) as robot:
+        first_free = robot.post(register, json={}).json()  # worker-1 is registered: the next one
+        assert first_free["actor_id"] == "worker-2" and first_free["zenoh"]["user"] == "worker-2"
+        for actor_id, status, reason in [
+            ("worker-1", 409, "held by another robot token"),
+            ("worker-3", 409, "held by another robot token"),
+            ("w-9", 409, "no Zenoh credentials for actor w-9"),
+            ("worker-0", 403, "not in this robot token's actor_pool"),
+        ]:
+            answer = robot.post(register, json={"actor_id": actor_id})
+            assert answer.status_code == status and reason in answer.json()["detail"], (actor_id, answer.text)
+            assert "password" not in answer.text
+    with api.client(anyone) as robot:
+        answer = robot.post(register, json={})
+        assert answer.status_code == 403 and "names its actor ids" in answer.json()["detail"]
     slots = [w["actor_id"] for w in admin.get("/api/v1/runs/identity/workers").json()]
-    assert slots == ["worker-0"]
-    wrong = admin.post("/api/v1/users", json={"name": "op", "role": "operator", "actor_id": "worker-0"})
-    assert wrong.status_code == 422
+    assert sorted(slots) == ["worker-1", "worker-2", "worker-3"]
+    # worker-3 is bound to the arm's token: no other token of any run receives its login
+    _run(admin, "identity-2", workers=2)
+    with api.client(make_token(admin, "robot", "identity-2", name="thief", actor_pool=["worker-3"])) as robot:
+        answer = robot.post("/api/v1/runs/identity-2/workers/register", json={})
+        assert (
+            answer.status_code == 409 and "belongs to another robot token ('arm')" in answer.json()["detail"]
+        )
+    assert admin.get("/api/v1/runs/identity-2/workers").json() == []
+    for bad in (
+        {"name": "op", "role": "operator", "actor_id": "worker-0"},
+        {"name": "op", "role": "operator", "actor_pool": ["worker-0"]},
+        {"name": "r", "role": "robot", "run_id": "identity", "actor_id": "w", "actor_pool": ["w"]},
+        {"name": "r", "role": "robot", "run_id": "identity", "actor_pool": ["w", "w"]},
+        {"name": "r", "role": "robot", "run_id": "identity", "actor_pool": []},
+        {"name": "r", "role": "robot", "run_id": "identity", "actor_pool": ["../x"]},
+    ):
+        assert admin.post("/api/v1/users", json=bad).status_code == 422, bad
 
 
 def test_a_run_trains_through_the_secured_router(
@@ -211,7 +241,7 @@ def test_a_run_trains_through_the_secured_router(
         tmp_path / "learner.log",
         {"STEADY_ZENOH_SECURITY": str(secrets / "learner")},
     )
-    token = make_token(admin, "robot", run_id, name="r-secured")
+    token = make_token(admin, "robot", run_id, name="r-secured", actor_pool=["worker-0"])
     actor = _start(
         "steady_actor.main",
         ["--api-url", api.url, "--run-id", run_id, "--hello-timeout-s", "90"],

@@ -205,6 +205,9 @@ def test_auth_errors_and_an_unreachable_api(steady: Steady, api: ApiServer) -> N
         "users", "create", "arm-1", "--role", "robot", "--run-id", run_id, "--actor-id", "worker-2", "--json"
     )
     assert bound.code == EXIT_OK and json.loads(bound.out)["actor_id"] == "worker-2", bound.err
+    pool = ("--actor-pool", "arm-a, arm-b")
+    fleet = steady("users", "create", "arms", "--role", "robot", "--run-id", run_id, *pool, "--json")
+    assert fleet.code == EXIT_OK and json.loads(fleet.out)["actor_pool"] == ["arm-a", "arm-b"], fleet.err
 
     assert steady("runs", "get", "no-such-run").code == EXIT_REFUSED
     code = main(["--api-url", "http://127.0.0.1:9", "runs", "list"])

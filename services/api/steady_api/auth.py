@@ -48,7 +48,9 @@ class Principal:
     user_id: int | None = None
     run_id: str | None = None
     actor_id: str | None = None
-    """A robot token's one actor id (None: any free slot of its run)."""
+    """A robot token's one actor id."""
+    actor_pool: tuple[str, ...] | None = None
+    """A robot token's actor ids (a fleet on one token). Neither: any free slot of its run."""
 
     def can_read_run(self, run_id: str) -> bool:
         return self.role != "robot" or self.run_id == run_id
@@ -81,7 +83,15 @@ def authenticate(token: str, db: Session, admin_token: str | None) -> Principal:
     if user is None:
         raise unauthorized("invalid token")
     role: Role = user.role  # type: ignore[assignment]
-    return Principal(role=role, name=user.name, user_id=user.id, run_id=user.run_id, actor_id=user.actor_id)
+    pool = None if user.actor_pool is None else tuple(user.actor_pool)
+    return Principal(
+        role=role,
+        name=user.name,
+        user_id=user.id,
+        run_id=user.run_id,
+        actor_id=user.actor_id,
+        actor_pool=pool,
+    )
 
 
 def require(principal: Principal, *roles: Role) -> Principal:

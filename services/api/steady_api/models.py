@@ -73,7 +73,10 @@ class User(Base):
     role: Mapped[str] = mapped_column(String(16))
     run_id: Mapped[str | None] = mapped_column(String(64), ForeignKey("runs.id", ondelete="CASCADE"))
     actor_id: Mapped[str | None] = mapped_column(String(64))
-    """A robot token's one actor id (None: it may take any free slot of its run, one at a time)."""
+    """A robot token's one actor id (None: see actor_pool)."""
+    actor_pool: Mapped[list[str] | None] = mapped_column(JSON)
+    """The actor ids a robot token may register as, one at a time (None with actor_id None: any free
+    slot of its run; refused with Zenoh security, where each id is a deployment-wide login)."""
     token_hash: Mapped[str] = mapped_column(String(64), unique=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 

@@ -6,6 +6,7 @@ from datetime import datetime
 from typing import Annotated, Any, Generic, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, JsonValue, ValidationInfo, field_validator
+from steady_shared.params.run import WORKERS_MAX
 
 from steady_api.spec import NO_NUL, RunSpec
 
@@ -75,14 +76,27 @@ class UserCreate(_Request):
     actor_id: ActorId | None = Field(
         default=None,
         description="A robot token's one actor id: it registers only as this id and gets only its Zenoh "
-        "login (default: any free slot of its run, each id it takes then held for it alone).",
+        "login. Neither this nor actor_pool: any free slot of its run, each id it takes then held for "
+        "it alone (refused at registration when the api hands out Zenoh logins).",
+    )
+    actor_pool: list[ActorId] | None = Field(
+        default=None,
+        min_length=1,
+        max_length=WORKERS_MAX,
+        description="A robot token's actor ids (a fleet sharing one token): it registers as one of them "
+        "at a time, the first free one when it names none, and gets only their Zenoh logins.",
     )
 
-    @field_validator("actor_id")
+    @field_validator("actor_id", "actor_pool")
     @classmethod
-    def _robot_actor(cls, value: str | None, info: ValidationInfo) -> str | None:
+    def _robot_actor(cls, value: Any, info: ValidationInfo) -> Any:
         if value is not None and info.data.get("role") != "robot":
-            raise ValueError("only a robot token is bound to an actor id")
+            raise ValueError("only a robot token is bound to actor ids")
+        if info.field_name == "actor_pool" and value is not None:
+            if info.data.get("actor_id") is not None:
+                raise ValueError("give actor_id (one robot) or actor_pool (several), not both")
+            if len(set(value)) != len(value):
+                raise ValueError("actor_pool names an actor id twice")
         return value
 
 
@@ -94,6 +108,7 @@ class UserOut(BaseModel):
     role: str
     run_id: str | None
     actor_id: str | None = None
+    actor_pool: list[str] | None = None
     created_at: datetime
 
 
@@ -107,6 +122,7 @@ class Me(BaseModel):
     run_id: str | None
     user_id: int | None
     actor_id: str | None = None
+    actor_pool: list[str] | None = None
 
 
 # -- runs ------------------------------------------------------------------------------------

@@ -384,8 +384,11 @@ def cmd_users_create(api: ApiClient, args: argparse.Namespace) -> int:
     body = {"name": args.name, "role": args.role, "run_id": args.run_id}
     if args.actor_id is not None:
         body["actor_id"] = args.actor_id
+    if args.actor_pool is not None:
+        body["actor_pool"] = [part.strip() for part in args.actor_pool.split(",")]
     user = api.post("/users", body)
-    fields = [(k, show(user.get(k))) for k in ("id", "name", "role", "run_id", "actor_id", "token")]
+    keys = ("id", "name", "role", "run_id", "actor_id", "actor_pool", "token")
+    fields = [(k, show(user.get(k))) for k in keys]
     _out(args, user, lambda: format_fields(fields))
     return EXIT_OK
 
@@ -495,6 +498,11 @@ def build_parser() -> argparse.ArgumentParser:
     user.add_argument("--run-id", help="the one run a robot token may use")
     user.add_argument(
         "--actor-id", help="the one actor id a robot token registers as (and whose Zenoh login it gets)"
+    )
+    user.add_argument(
+        "--actor-pool",
+        metavar="ID,ID,...",
+        help="the actor ids a robot token shared by a fleet registers as, one at a time",
     )
     return parser
 

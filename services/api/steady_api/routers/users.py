@@ -41,19 +41,12 @@ def create_user(body: UserCreate, db: DbDep, _: AdminDep, response: Response) ->
         role=body.role,
         run_id=body.run_id,
         actor_id=body.actor_id,
+        actor_pool=body.actor_pool,
         token_hash=hash_token(token),
     )
     db.add(user)
     db.commit()
-    return UserCreated(
-        id=user.id,
-        name=user.name,
-        role=user.role,
-        run_id=user.run_id,
-        actor_id=user.actor_id,
-        created_at=user.created_at,
-        token=token,
-    )
+    return UserCreated.model_validate({**UserOut.model_validate(user).model_dump(), "token": token})
 
 
 @router.get("/users", response_model=list[UserOut], responses=ERRORS)
@@ -81,4 +74,5 @@ def me(principal: PrincipalDep) -> Me:
         run_id=principal.run_id,
         user_id=principal.user_id,
         actor_id=principal.actor_id,
+        actor_pool=None if principal.actor_pool is None else list(principal.actor_pool),
     )

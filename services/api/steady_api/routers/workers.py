@@ -190,13 +190,21 @@ def _claim(
 ) -> models.Worker:
     """The worker `principal` registers as: its own again, or a new one in a free slot. Nothing is
     written before every check passed: an actor id held by another robot token is a 409, and so is
-    one without Zenoh credentials (`login` raises), so a refusal takes no slot."""
+    one without Zenoh credentials (`login` raises), so a refusal takes no slot. A pool token that
+    names no actor id gets the first id of its pool that this run has not registered."""
     # Claims of one run take turns: the transaction's first write is to the run's row (PostgreSQL: a
     # row lock; SQLite: the write lock), held to commit, so the workers read next include every claim
     # committed before. Without it, robots registering at once raced for the same free slot.
     db.execute(update(models.Run).where(models.Run.id == run.id).values(state=models.Run.state))
     workers = db.scalars(select(models.Worker).where(models.Worker.run_id == run.id)).all()
     robot = principal.user_id if principal.role == "robot" else None
+    if actor_id is None and principal.role == "robot" and principal.actor_pool is not None:
+        registered = {w.actor_id for w in workers}
+        actor_id = next((a for a in principal.actor_pool if a not in registered), None)
+        if actor_id is None:
+            raise _conflict(
+                run, f"every actor id of this robot token's pool is registered in run {run.id}: name one"
+            )
     if actor_id is not None:
         for worker in workers:
             if worker.actor_id == actor_id:
@@ -280,6 +288,39 @@ def _add_worker(
     return worker
 
 
+def robot_actor_id(principal: Principal, actor_id: str | None, *, secured: bool) -> str | None:
+    """The actor id a robot token may ask for (None: the registration picks): a token bound to one id
+    registers only as it, a pool token only as one of its pool (403 otherwise). With Zenoh security
+    (`secured`), where an actor id is a login valid in every run, a token bound to neither is refused."""
+    if principal.actor_id is not None:
+        if actor_id not in (None, principal.actor_id):
+            raise HTTPException(
+                403, detail=f"this robot token belongs to actor {principal.actor_id}, not {actor_id}"
+            )
+        return principal.actor_id
+    if principal.actor_pool is not None:
+        if actor_id is not None and actor_id not in principal.actor_pool:
+            raise HTTPException(403, detail=f"actor {actor_id} is not in this robot token's actor_pool")
+        return actor_id
+    if secured:
+        raise HTTPException(
+            403,
+            detail="with Zenoh security every robot token names its actor ids (each is a Zenoh login valid "
+            "in every run): create it with actor_id or actor_pool (steady users create --actor-id)",
+        )
+    return actor_id
+
+
+def refuse_bound_elsewhere(db: Session, run: models.Run, actor_id: str, robot: int | None) -> None:
+    """409 when another robot token is bound to this actor id (its actor_id): that robot's id, in
+    every run, is its token's alone."""
+    holder = db.scalars(
+        select(models.User).where(models.User.actor_id == actor_id, models.User.id != (robot or 0))
+    ).first()
+    if holder is not None:
+        raise _conflict(run, f"actor {actor_id} belongs to another robot token ({holder.name!r})")
+
+
 @router.post("/register", response_model=Assignment, responses={**ERRORS, **CONFLICT})
 def register_worker(
     run_id: RunId,
@@ -296,16 +337,14 @@ def register_worker(
     spec = RunSpec.from_stored(run.spec)
     actor_id = body.actor_id if body else None
     role = body.role if body else "train"
-    if principal.role == "robot" and principal.actor_id is not None:  # a token of one actor id
-        if actor_id not in (None, principal.actor_id):
-            raise HTTPException(
-                403, detail=f"this robot token belongs to actor {principal.actor_id}, not {actor_id}"
-            )
-        actor_id = principal.actor_id
     security = services.settings.zenoh_security
+    if principal.role == "robot":
+        actor_id = robot_actor_id(principal, actor_id, secured=security is not None)
 
     def login(name: str) -> None:  # with Zenoh security, no slot for an actor id without credentials
         zenoh_login(security, name)
+        if principal.role == "robot":
+            refuse_bound_elsewhere(db, run, name, principal.user_id)
 
     for attempt in range(3):  # two robots registering at once: the unique (run, slot) decides
         try:
