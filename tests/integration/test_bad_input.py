@@ -4,6 +4,7 @@ with everything it accepted. The bad peer here is a raw Zenoh session in the tes
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import msgpack
@@ -12,7 +13,14 @@ import pytest
 import zenoh
 from steady_shared.protocol.codec import decode, encode
 from steady_shared.protocol.keys import Keys
-from steady_shared.protocol.messages import ActorHello, BoxSpace, HelloReply, LearnerStatus, TransitionBatch
+from steady_shared.protocol.messages import (
+    ActorHello,
+    BatchAck,
+    BoxSpace,
+    HelloReply,
+    LearnerStatus,
+    TransitionBatch,
+)
 from steady_shared.zenoh.session import ZenohSettings, open_session
 
 from .conftest import Processes, endpoint, read_json, wait_exit, wait_until
@@ -22,17 +30,20 @@ OBS = BoxSpace.of(np.array([-1, -1, -8], np.float32), np.array([1, 1, 8], np.flo
 ACT = BoxSpace.of(np.array([-2], np.float32), np.array([2], np.float32))
 
 
-def _hello(actor: str) -> bytes:
+def _hello(actor: str, **version3: float) -> bytes:
+    """A hello of `actor`; `version3`: incarnation, resend_window and control_hz of a resending actor."""
     return encode(
         ActorHello(
             run_id="test",
             actor_id=actor,
             observation_space=OBS,
             action_space=ACT,
-            control_hz=0.0,
+            control_hz=float(version3.get("control_hz", 0.0)),
             exploration="auto",  # whatever the run explores with
             sde_sample_freq=0,
             seed=0,
+            incarnation=int(version3.get("incarnation", 0)),
+            resend_window=int(version3.get("resend_window", 0)),
         )
     )
 
@@ -241,6 +252,47 @@ def test_killer_messages_and_forged_sequences_leave_the_learner_ingesting(
     assert learner.returncode is None
     learner.interrupt()
     assert wait_exit(learner, 60) == 0
+
+
+def test_one_sequence_jump_costs_no_real_data(
+    processes: Processes, peer: zenoh.Session, tmp_path: Path
+) -> None:
+    """Issue 18: a version-3 batch with the actor's real incarnation, seq + 2**30 and oldest_held =
+    that seq made the learner count 1,073,741,810 lost and then drop the actor's next 88 real batches
+    as duplicates, acknowledging them. Now the jump is refused as implausible and moves nothing: every
+    real batch after it is stored and acknowledged in order."""
+    run_dir = tmp_path / "run"
+    learner = processes.learner(run_dir, "-p", "n_timesteps=100000", "--keep-running")
+    watch = StatusWatch(peer)
+    acks: list[int] = []
+    peer.declare_subscriber(
+        KEYS.ack("raw"), lambda s: acks.append(decode(s.payload.to_bytes(), expect=BatchAck).next_seq)
+    )
+    incarnation = 4242
+    assert _ask_hello(peer, _hello("raw", incarnation=incarnation, resend_window=64, control_hz=200)).accepted
+    publisher = peer.declare_publisher(
+        KEYS.transitions("raw"), congestion_control=zenoh.CongestionControl.BLOCK
+    )
+
+    def v3(seq: int, oldest: int | None = None) -> bytes:
+        return encode(
+            replace(_batch(seq), incarnation=incarnation, oldest_held=seq if oldest is None else oldest)
+        )
+
+    for seq in range(3):
+        publisher.put(v3(seq, oldest=0))
+    jump = 2 + 2**30
+    publisher.put(v3(jump))
+    for seq in range(3, 91):
+        publisher.put(v3(seq, oldest=max(0, seq - 63)))
+    wait_until(lambda: watch.counter("transport/transitions") == 91 * 8, 30, "the 91 real batches")
+    assert watch.counter("transport/rejected/implausible_seq") == 1
+    assert watch.counter("transport/lost") == 0 and watch.counter("transport/duplicates") == 0
+    wait_until(lambda: acks and max(acks) == 91, 10, "the acknowledgement of batch 90")
+    learner.interrupt()
+    assert wait_exit(learner, 60) == 0
+    summary = read_json(run_dir / "summary.json")
+    assert summary["actors"]["raw"]["next_seq"] == 91
 
 
 def replace_action_space(payload: bytes, low: list[float], high: list[float]) -> bytes:

@@ -15,14 +15,16 @@ OBS = BoxSpace.of(np.full(3, -np.inf), np.full(3, np.inf))
 ACT = BoxSpace.of(np.full(1, -2.0), np.full(1, 2.0))
 
 
-def hello(actor: str = "a0", incarnation: int = 0, window: int = 0, act: BoxSpace = ACT) -> bytes:
+def hello(
+    actor: str = "a0", incarnation: int = 0, window: int = 0, act: BoxSpace = ACT, control_hz: float = 0.0
+) -> bytes:
     return encode(
         ActorHello(
             run_id="run",
             actor_id=actor,
             observation_space=OBS,
             action_space=act,
-            control_hz=0.0,
+            control_hz=control_hz,
             exploration="gsde",
             sde_sample_freq=0,
             seed=1,
@@ -263,7 +265,9 @@ def test_replay_rebuilds_spaces_sequences_and_counters() -> None:
     ]
     assert [b is not None for b in stored] == [False, True, True, True, False]
     assert fresh.action_space == ACT
-    assert fresh.sequences["a0"].to_dict() == live.sequences["a0"].to_dict()
+    replayed, original = fresh.sequences["a0"].to_dict(), live.sequences["a0"].to_dict()
+    assert replayed.pop("heard_at") == 0 and original.pop("heard_at") > 0  # the log holds no time
+    assert replayed == original
     assert fresh.counter_values() == live.counter_values() | {"transport/rejected": 1}
     assert fresh.admit(hello(incarnation=7, window=100)).acked_seq == 4
 
@@ -303,3 +307,45 @@ def test_snapshots_and_actor_lists_are_safe_while_the_inbox_admits() -> None:
         rounds += 1
     thread.join(timeout=30)
     assert not errors and len(ingest.actor_ids(role="train")) == 3000
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 1.8e9
+
+    def __call__(self) -> float:
+        return self.now
+
+
+@pytest.mark.parametrize("incarnation", [7, 0])
+def test_a_sequence_jump_beyond_what_the_actor_can_have_sent_moves_nothing(incarnation: int) -> None:
+    """Issue 18: a version-3 batch with the actor's incarnation, seq + 2**30 and oldest_held = that
+    seq counted 1,073,741,810 lost, then dropped the actor's next 88 real batches as duplicates and
+    acknowledged them. A jump past what the actor can have numbered since its last stored batch (one
+    batch per control step at its rate, plus slack and its window) is refused and moves nothing; a
+    real gap after a long silence still counts as lost."""
+    clock = Clock()
+    ingest = Ingest("run", max_message_bytes=1 << 20, clock=clock)
+    assert ingest.admit(hello(incarnation=incarnation, window=64, control_hz=200.0)).reason == ""
+    for seq in range(3):
+        assert ingest.accept_batch(batch(seq, incarnation=incarnation)).batch is not None
+    jump = 2 + 2**30
+    forged = ingest.accept_batch(batch(jump, incarnation=incarnation, oldest=jump))
+    assert forged.batch is None and forged.ack is None
+    assert ingest.counters["transport/rejected/implausible_seq"] == 1
+    assert ingest.counters["transport/lost"] == 0 and ingest.sequences["a0"].next_seq == 3
+    for seq in range(3, 91):  # the actor's real batches go on being stored, none a duplicate
+        intake = ingest.accept_batch(batch(seq, incarnation=incarnation))
+        assert intake.batch is not None, seq
+        assert incarnation == 0 or (intake.ack is not None and intake.ack.next_seq == seq + 1)
+    assert ingest.counters["transport/duplicates"] == 0
+    # a real gap: 10 minutes without a stored batch at 200 Hz, then the actor resumes past what it
+    # dropped (120,000 steps of numbers at most, plus 60 s of slack and its window)
+    clock.now += 600
+    gap = 90 + 50_000
+    resumed = ingest.accept_batch(batch(gap + 1, incarnation=incarnation, oldest=gap + 1))
+    assert resumed.batch is not None and ingest.counters["transport/lost"] == 50_000
+    beyond = gap + 2 + 200 * 61 + 64 + 2  # just past the bound, right after a stored batch
+    assert ingest.accept_batch(batch(beyond, incarnation=incarnation, oldest=beyond)).batch is None
+    assert ingest.counters["transport/rejected/implausible_seq"] == 2
+    assert ingest.accept_batch(batch(gap + 2, incarnation=incarnation)).batch is not None

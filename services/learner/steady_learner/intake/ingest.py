@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ from steady_learner.intake.sequence import (
     apply,
     lost_after_out_of_order,
     plan,
+    plausible_gap,
 )
 
 log = logging.getLogger(__name__)
@@ -114,8 +116,11 @@ class Ingest:
         journal: Journal | None = None,
         refusal: Callable[[ActorHello], str] | None = None,
         spaces: RunSpaces | None = None,
+        clock: Callable[[], float] = time.time,
     ) -> None:
         self.run_id = run_id
+        self.clock = clock
+        """Wall-clock seconds (persisted in the sequence state: `plausible_gap`)."""
         self.exploration = exploration
         self.max_message_bytes = max_message_bytes
         self.bounds = bounds or ValueBounds()
@@ -182,7 +187,9 @@ class Ingest:
                 )
             state = self.sequences.get(hello.actor_id)
             if state is None:
-                state = self.sequences[hello.actor_id] = ActorSequence(incarnation=hello.incarnation)
+                state = self.sequences[hello.actor_id] = ActorSequence(
+                    incarnation=hello.incarnation, heard_at=int(self.clock())
+                )
             elif state.incarnation != hello.incarnation:
                 self.counters["transport/incarnations"] += 1
                 log.info(
@@ -191,7 +198,7 @@ class Ingest:
                     state.incarnation,
                     hello.incarnation,
                 )
-                state.new_incarnation(hello.incarnation)
+                state.new_incarnation(hello.incarnation, self.clock())
             self.actors[hello.actor_id] = hello
             return Admission(hello, "", state.next_seq if hello.incarnation else 0)
 
@@ -256,12 +263,16 @@ class Ingest:
             if hello is None:
                 return Intake()
             state = self.sequences[batch.actor_id]
+            now = self.clock()
             verdict = plan(
                 state,
                 seq=batch.seq,
                 incarnation=batch.incarnation,
                 oldest_held=batch.oldest_held,
                 resend_window=hello.resend_window,
+                max_gap=plausible_gap(
+                    state, control_hz=hello.control_hz, resend_window=hello.resend_window, now=now
+                ),
             )
             v3 = batch.incarnation > 0
             who = f"actor {batch.actor_id}"
@@ -294,6 +305,7 @@ class Ingest:
                     self._reject("journal_error", f"{who}: batch {batch.seq} not stored: {error}")
                     return Intake()
             stored = self._commit(state, batch, verdict, problem)
+            state.heard_at = int(now)
             return Intake(
                 batch=batch if stored else None,
                 position=self._position if self.journal is not None else -1,
@@ -392,7 +404,7 @@ class Ingest:
             if state is None:
                 state = self.sequences[batch.actor_id] = ActorSequence(incarnation=batch.incarnation)
             elif state.incarnation != batch.incarnation:
-                state.new_incarnation(batch.incarnation)
+                state.new_incarnation(batch.incarnation, 0)  # no time in the log: see plausible_gap
             verdict = plan(
                 state, seq=batch.seq, incarnation=batch.incarnation, oldest_held=-1, resend_window=0
             )

@@ -6,8 +6,12 @@ Two regimes, by the batch's incarnation (docs/protocol.md, "Delivery and acknowl
     ``next_seq``) unless ``oldest_held`` says the numbers in between are gone for good (counted lost).
   - version 2 (incarnation 0, no resends): a gap is counted lost at once and the numbers remembered
     (at most `MAX_REMEMBERED_MISSING` per actor) so that a late arrival is still stored once.
-A jump further than `MAX_V2_GAP` (version 2) or `MAX_V3_GAP` / the actor's ``resend_window``
-(version 3) is refused as implausible: it would otherwise turn the actor's real batches into duplicates.
+A jump further than the caller's ``max_gap`` (`plausible_gap`: what the actor could have numbered
+since the learner last stored one of its batches, at its control rate, plus its window; never more
+than `MAX_V2_GAP` for version 2 or `MAX_V3_GAP` for version 3), or a version-3 batch claiming to hold
+more than its ``resend_window``, is refused as implausible without moving anything: it would
+otherwise count numbers that were never sent as lost and turn the actor's real batches into
+duplicates (issue 18: one batch with seq + 2**30 did).
 `plan` decides without changing anything; `apply` commits a decision once the batch is stored.
 """
 
@@ -20,6 +24,11 @@ MAX_V2_GAP = 100_000
 """Most batch numbers a version-2 actor may skip at once (at 100 batches/s, over 16 minutes)."""
 MAX_V3_GAP = 2**40
 """Most batch numbers a version-3 batch may declare lost at once (keeps every counter far from 2**63)."""
+UNPACED_STEPS_PER_S = 100_000
+"""An unpaced actor (control rate 0) is taken to number at most this many batches a second (one
+transition each), for `plausible_gap`."""
+GAP_SLACK_S = 60.0
+"""Seconds added to the time since the learner last stored a batch (clock steps, a slow hello)."""
 MAX_REMEMBERED_MISSING = 1024
 """Most missing numbers remembered per version-2 actor for late arrivals (8 KiB-ish each actor)."""
 
@@ -51,6 +60,9 @@ class ActorSequence:
     next_seq: int = 0
     transitions: int = 0
     steps_in_episode: int = 0
+    heard_at: int = 0
+    """Wall-clock second of the last batch stored from it (or of its first hello): how long it may
+    have been numbering batches the learner never saw (`plausible_gap`)."""
     missing: set[int] = field(default_factory=set)
 
     def to_dict(self) -> dict[str, int]:
@@ -59,6 +71,7 @@ class ActorSequence:
             "next_seq": self.next_seq,
             "transitions": self.transitions,
             "steps_in_episode": self.steps_in_episode,
+            "heard_at": self.heard_at,
         }
 
     @classmethod
@@ -68,20 +81,40 @@ class ActorSequence:
             next_seq=int(raw.get("next_seq", 0)),
             transitions=int(raw.get("transitions", 0)),
             steps_in_episode=int(raw.get("steps_in_episode", 0)),
+            heard_at=int(raw.get("heard_at", 0)),
         )
 
-    def new_incarnation(self, incarnation: int) -> None:
+    def new_incarnation(self, incarnation: int, now: float) -> None:
         """A restarted actor (another incarnation) counts its batches from 0 again."""
         self.incarnation = incarnation
+        self.heard_at = int(now)
         self.next_seq = 0
         self.steps_in_episode = 0
         self.missing.clear()
 
 
+def plausible_gap(state: ActorSequence, *, control_hz: float, resend_window: int, now: float) -> int:
+    """The most batch numbers an actor can have skipped past ``state.next_seq``: one batch per control
+    step (a batch holds at least one transition) since the last stored batch, plus slack, plus the
+    batches it holds. A restored state with no time (older checkpoints) allows `MAX_V3_GAP`."""
+    if state.heard_at <= 0:
+        return MAX_V3_GAP
+    rate = control_hz if control_hz > 0 else UNPACED_STEPS_PER_S
+    elapsed = max(0.0, now - state.heard_at) + GAP_SLACK_S
+    return min(MAX_V3_GAP, max(0, resend_window) + int(min(rate, 1e6) * elapsed) + 1)
+
+
 def plan(
-    state: ActorSequence, *, seq: int, incarnation: int, oldest_held: int, resend_window: int
+    state: ActorSequence,
+    *,
+    seq: int,
+    incarnation: int,
+    oldest_held: int,
+    resend_window: int,
+    max_gap: int = MAX_V3_GAP,
 ) -> Verdict:
-    """What to do with batch ``seq`` of ``incarnation`` (nothing is changed)."""
+    """What to do with batch ``seq`` of ``incarnation`` (nothing is changed); ``max_gap``: the jump
+    past the expected number this actor can make (`plausible_gap`)."""
     if incarnation != state.incarnation:
         return Verdict(
             Decision.STALE,
@@ -93,20 +126,27 @@ def plan(
     if incarnation == 0:
         if seq < expected:
             return Verdict(Decision.LATE if seq in state.missing else Decision.DUPLICATE)
-        if seq - expected > MAX_V2_GAP:
+        if seq - expected > min(MAX_V2_GAP, max_gap):
             return Verdict(
                 Decision.IMPLAUSIBLE,
-                reason=f"batch {seq} skips {seq - expected} numbers past {expected} (at most {MAX_V2_GAP})",
+                reason=f"batch {seq} skips {seq - expected} numbers past {expected} "
+                f"(at most {min(MAX_V2_GAP, max_gap)})",
             )
         return Verdict(Decision.STORE, lost=seq - expected)
     if seq < expected:
         return Verdict(Decision.DUPLICATE)
     held = seq - oldest_held if oldest_held >= 0 else 0
-    if seq - expected > MAX_V3_GAP or (resend_window > 0 and held > resend_window):
+    if resend_window > 0 and held > resend_window:
         return Verdict(
             Decision.IMPLAUSIBLE,
-            reason=f"batch {seq} (oldest held {oldest_held}) is too far past {expected} for an actor "
-            f"that holds at most {resend_window} batches",
+            reason=f"batch {seq} claims to hold {held} batches back to {oldest_held}, more than the "
+            f"{resend_window} this actor holds",
+        )
+    if seq - expected > min(MAX_V3_GAP, max_gap):
+        return Verdict(
+            Decision.IMPLAUSIBLE,
+            reason=f"batch {seq} is {seq - expected} past the expected {expected}: more than this actor "
+            f"can have numbered since its last stored batch (at most {min(MAX_V3_GAP, max_gap)})",
         )
     if oldest_held > expected:
         gone = oldest_held - expected
