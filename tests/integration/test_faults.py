@@ -15,6 +15,7 @@ applies one fault once a third of the budget is on the wire, lets the run reach 
 from __future__ import annotations
 
 import json
+import re
 import signal
 import sys
 import time
@@ -125,5 +126,12 @@ def test_actor_interrupted_during_a_router_cut_loses_nothing(topology: Topology)
     assert actor.proc.returncode == 0, actor.proc.tail(15)
     interrupted = json.loads(actor.summary_file.read_text())
     assert interrupted["pending_transitions"] > 0, interrupted  # the cut really held some back
+    # and it said so at exit, loudly, with where they are (issue 18 item 5)
+    said = re.search(
+        r"WARNING: (\d+) transitions \((\d+) batches\) were not acknowledged by the learner: kept in (\S+)",
+        actor.proc.tail(40),
+    )
+    assert said is not None, actor.proc.tail(40)
+    assert int(said[1]) >= interrupted["pending_transitions"] and said[3].rstrip(":").endswith("spool/a1"), said[0]
     topology.start_actor(1)
     _assert_nothing_lost(_finish_and_account(topology))

@@ -367,6 +367,8 @@ def run_actor(
             summary = loop.run()
         finally:
             link.close()
+            if report := link.exit_report():
+                print(f"steady-actor: WARNING: {report}", file=sys.stderr, flush=True)
         summary.update(link.stats())  # after close: includes what the final flush sent
         summary["heavy_modules_loaded"] = sorted(HEAVY_MODULES & set(sys.modules))
         return summary

@@ -330,3 +330,44 @@ def test_a_restart_holds_the_consecutive_spooled_batches_and_counts_the_rest(tmp
     assert (stats["dropped_batches"], stats["dropped_transitions"]) == (3, 5)
     assert link.spool.drop_floor == 3
     assert link.spool.next_seq == 5
+
+
+@pytest.mark.parametrize("spooled", [True, False])
+def test_a_stopping_actor_says_what_was_not_delivered_and_where(tmp_path: Path, spooled: bool) -> None:
+    """Issue 18 item 5: actors stopped during a network cut exited with 205 transitions pending and,
+    without a spool folder, said nothing of them. The exit report names the count and where they are."""
+    import zenoh
+    from steady_actor.transport.link import ActorLink
+    from steady_shared.protocol.messages import ActorHello, BoxSpace
+    from steady_shared.zenoh.session import ZenohSettings, open_session
+
+    hello = ActorHello(
+        run_id="run",
+        actor_id="a0",
+        observation_space=BoxSpace.of([-1.0] * 3, [1.0] * 3),
+        action_space=BoxSpace.of([-2.0], [2.0]),
+        control_hz=0.0,
+        exploration="auto",
+        sde_sample_freq=0,
+        seed=0,
+    )
+    session: zenoh.Session = open_session(ZenohSettings(listen=("tcp/127.0.0.1:0",)))
+    try:
+        link = ActorLink(
+            session,
+            hello,
+            queue_capacity=2,
+            action_low=np.array([-2.0], np.float32),
+            action_high=np.array([2.0], np.float32),
+            spool_dir=tmp_path if spooled else None,
+        )
+        assert link.exit_report() is None
+        for _ in range(3):  # no learner: nothing is acknowledged, and the third drops the first
+            link.send(batch(5))
+        link.close(flush_timeout_s=0)
+    finally:
+        session.close()
+    report = link.exit_report()
+    assert report is not None and "10 transitions (2 batches) were not acknowledged" in report
+    assert (f"kept in {tmp_path}" in report) if spooled else ("LOST" in report and "--spool-dir" in report)
+    assert "5 transitions (1 batches) were dropped unsent" in report

@@ -524,6 +524,31 @@ class ActorLink:
         ):
             entity.undeclare()
 
+    def exit_report(self) -> str | None:
+        """What a stopping actor must say loudly: the transitions the learner never acknowledged,
+        and where they are (this actor's spool folder, sent when it starts again with it) or that
+        they are lost; None when everything was delivered."""
+        stats = self.stats()
+        lines = []
+        waiting = stats["pending_transitions"] + self.handoff.queued_transitions()
+        if waiting:
+            where = (
+                f"kept in {self.directory.path}: start this actor again with the same --spool-dir "
+                "to deliver them"
+                if self.directory is not None
+                else "LOST: this actor has no --spool-dir (steady-local gives each actor one)"
+            )
+            lines.append(
+                f"{waiting} transitions ({stats['queued']} batches) were not acknowledged by the "
+                f"learner: {where}"
+            )
+        if stats["dropped_transitions"]:
+            lines.append(
+                f"{stats['dropped_transitions']} transitions ({stats['dropped_batches']} batches) were "
+                "dropped unsent when the queue or spool was full (counted lost by the learner)"
+            )
+        return "; ".join(lines) or None
+
     def _undelivered(self) -> bool:
         return bool(len(self.handoff) or len(self.reports) or not self.delivery.done())
 

@@ -46,6 +46,11 @@ class Outbox:
             if self._items and self._items[0] is item:
                 self._items.popleft()
 
+    def queued_transitions(self) -> int:
+        """Transitions in the queued batches."""
+        with self._cond:
+            return sum(item.size for item in self._items if isinstance(item, TransitionBatch))
+
     def __len__(self) -> int:
         with self._cond:
             return len(self._items)
