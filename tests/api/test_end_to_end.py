@@ -20,6 +20,7 @@ import httpx
 import numpy as np
 import pytest
 from steady_actor.register import RegistrationError, assignment_args
+from steady_shared.episode_csv import read_reports
 
 from .conftest import BACKENDS, TINY_HYPERPARAMS, ApiServer, make_token, new_database, start_api, wait_until
 
@@ -200,9 +201,10 @@ def test_api_restart_and_emergency_stop(local_api: ApiServer, tmp_path: Path) ->
             wait_until(
                 lambda: run_state(admin, run_id)["num_timesteps"] > 50, 90, "training steps", every_s=0.3
             )
-            # the api dies without any cleanup; learner and actor go on
+            # the api dies without any cleanup; learner and actor go on (and the episodes reported
+            # meanwhile reach only the learner's episodes.csv: the api catches up on them)
             local_api.kill()
-            time.sleep(1.5)
+            time.sleep(5.0)
             assert actor.process.poll() is None, actor.log()
             local_api.start()
             before = run_state(admin, run_id)
@@ -235,8 +237,25 @@ def test_api_restart_and_emergency_stop(local_api: ApiServer, tmp_path: Path) ->
             )
             assert final["state"] == "finished", final["error"]
             assert final["stop_reason"] == "test"
+            # issue 18: the episode table has no holes from the api's downtime: it is the learner's record
+            recorded = _learner_record(local_api.runs_dir / run_id, run_id)
+            assert len(recorded) >= 2, recorded  # the downtime alone holds two 2-s episodes
+
+            def table() -> list[tuple[str, int, int, int]]:
+                rows = local_api.sql(
+                    "SELECT actor_id, seq, episode, steps_total FROM episodes WHERE run_id = :id", id=run_id
+                )
+                return sorted((str(a), int(s), int(e), int(t)) for a, s, e, t in rows)
+
+            wait_until(lambda: table() == recorded, 20, "the api's episodes to equal the learner's record")
         finally:
             actor.kill()
+
+
+def _learner_record(run_dir: Path, run_id: str) -> list[tuple[str, int, int, int]]:
+    rows = [report for _, report in read_reports(run_dir / "episodes.csv", run_id)]
+    assert all(not isinstance(report, str) for report in rows), rows
+    return sorted((r.actor_id, r.seq, r.episode, r.steps_total) for r in rows if not isinstance(r, str))
 
 
 @pytest.mark.process

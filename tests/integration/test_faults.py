@@ -132,6 +132,7 @@ def test_actor_interrupted_during_a_router_cut_loses_nothing(topology: Topology)
         actor.proc.tail(40),
     )
     assert said is not None, actor.proc.tail(40)
-    assert int(said[1]) >= interrupted["pending_transitions"] and said[3].rstrip(":").endswith("spool/a1"), said[0]
+    assert int(said[1]) >= interrupted["pending_transitions"], said[0]
+    assert said[3].rstrip(":").endswith("spool/a1"), said[0]
     topology.start_actor(1)
     _assert_nothing_lost(_finish_and_account(topology))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -25,6 +26,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from steady_api import lifecycle, migrate, models
 from steady_api.bridge import ZenohBridge
+from steady_api.catchup import start_catch_up
 from steady_api.db import make_engine, make_sessionmaker
 from steady_api.deps import Services
 from steady_api.events import EventHub
@@ -121,6 +123,8 @@ def create_app(settings: ApiSettings) -> FastAPI:
                 bridge.watch(run_id)
             if active:
                 log.info("watching %d active run(s) again: %s", len(active), ", ".join(active))
+                # after the watches: a report both received live and read back is stored once
+                start_catch_up(sessions, bridge.inbox, list(active), time.time())
         services.supervisor = Supervisor(settings, sessions, services.executor, bridge, services.hub)
         services.supervisor.start()
         app.state.services = services

@@ -45,6 +45,9 @@ class Inbound:
     payload: bytes | None = None
     alive: bool | None = None
     received: float = 0.0
+    run_step: int | None = None
+    """An episode caught up from the run's episodes.csv (`steady_api.catchup`): the run's step count
+    when the learner recorded it (a live report's is counted on arrival)."""
 
 
 class _RunWatch:

@@ -149,7 +149,10 @@ class Episode(Base):
     (the sum of every worker's latest `steps_total`), the x axis of the learning curves."""
 
     __tablename__ = "episodes"
-    __table_args__ = (Index("ix_episodes_run_det_step", "run_id", "deterministic", "run_step"),)
+    __table_args__ = (
+        Index("ix_episodes_run_det_step", "run_id", "deterministic", "run_step"),
+        Index("ix_episodes_run_actor_seq", "run_id", "actor_id", "seq"),
+    )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     run_id: Mapped[str] = mapped_column(String(64), ForeignKey("runs.id", ondelete="CASCADE"))

@@ -95,7 +95,11 @@ class Recorder:
         self._batch_runs: dict[str, models.Run | None] = {}
         self._batch_points: list[dict[str, Any]] = []
         """Metric points of the current transaction, inserted in one executemany."""
+        self._batch_episodes: set[tuple[object, ...]] = set()
+        """Episode reports of the current transaction (`_recorded_before`)."""
         self.recorded = 0
+        self.duplicates = 0
+        """Episode reports not stored because they were already (caught up and received live)."""
 
     def start(self) -> None:
         self._thread.start()
@@ -168,6 +172,7 @@ class Recorder:
         self._batch_workers = {}
         self._batch_runs = {}
         self._batch_points = []
+        self._batch_episodes = set()
         with self.sessions() as db, db.no_autoflush:
             for item in items:
                 handler = self._HANDLERS[item.kind]
@@ -262,13 +267,16 @@ class Recorder:
             raise ValueError(f"report names run {report.run_id} actor {report.actor_id} on key {item.key}")
         if self._run_row(db, item.run_id) is None:
             return None
+        if self._recorded_before(db, item.run_id, report):
+            self.duplicates += 1
+            return None
         extras = {name: getattr(report, name, None) for name in EPISODE_EXTRAS}
         worker = self._worker(db, item.run_id, actor_id, noise_seed=int(extras["noise_seed"] or 0))
         evaluator = worker.role == "eval"
         steps = self._run_steps(db, item.run_id)
         if not evaluator:
             steps[actor_id] = max(steps.get(actor_id, 0), report.steps_total)
-        run_step = sum(steps.values())
+        run_step = sum(steps.values()) if item.run_step is None else item.run_step
         when = _when(item.received)
         worker.steps = max(worker.steps, report.steps_total)
         worker.last_seen = when
@@ -318,6 +326,26 @@ class Recorder:
             "cut": report.cut,
         }
         return ("episode", item.run_id, data)
+
+    def _recorded_before(self, db: Session, run_id: str, report: EpisodeReport) -> bool:
+        """This report is stored already (received live and caught up from episodes.csv): the same
+        actor, seq, episode, step count, kind and return (an actor restarted without its spool counts
+        seq and episode from 0 again, so seq alone does not tell)."""
+        identity = (run_id, report.actor_id, report.seq, report.episode, report.steps_total)
+        key = (*identity, report.deterministic, report.episode_return)
+        if key in self._batch_episodes:
+            return True
+        self._batch_episodes.add(key)
+        rows = db.execute(
+            select(models.Episode.deterministic, models.Episode.episode_return).where(
+                models.Episode.run_id == run_id,
+                models.Episode.actor_id == report.actor_id,
+                models.Episode.seq == report.seq,
+                models.Episode.episode == report.episode,
+                models.Episode.steps_total == report.steps_total,
+            )
+        )
+        return any(d == report.deterministic and r == report.episode_return for d, r in rows)
 
     def _status(self, db: Session, item: Inbound) -> tuple[str, str, dict[str, Any]] | None:
         assert item.payload is not None

@@ -15,28 +15,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from steady_shared.episode_csv import EPISODE_COLUMNS, report_cells, upgrade_header
 from steady_shared.protocol.messages import EpisodeReport
 
-EPISODE_COLUMNS = (
-    "actor_id",
-    "deterministic",
-    "episode",
-    "steps_total",
-    "weights_timesteps",
-    "eval_at_step",
-    "length",
-    "episode_return",
-    "reward_primary",
-    "reward_penalty",
-    "continuity_cost",
-    "mean_abs_action_diff",
-    "noise_seed",
-    "noise_resamples",
-    "achieved_hz",
-    "jitter_p99_ms",
-    "cut",
-    "lead_steps",
-)
 EVALUATION_COLUMNS = (
     "num_timesteps",
     "episodes",
@@ -92,11 +73,12 @@ class EpisodeRecords:
             if not path.exists():  # a resumed run appends to what it wrote before
                 with path.open("w", newline="") as handle:
                     csv.writer(handle).writerow(columns)
+        upgrade_header(self._episodes_path)  # a run resumed from an older version
 
     def add(self, report: EpisodeReport) -> dict[str, Any] | None:
         """Record one report; returns the evaluation it completed, if any."""
         with self._episodes_path.open("a", newline="") as handle:
-            csv.writer(handle).writerow([_cell(getattr(report, c)) for c in EPISODE_COLUMNS])
+            csv.writer(handle).writerow(report_cells(report))
         if report.cut:  # in the file, kept out of the means and the evaluations
             return None
         (self._eval if report.deterministic else self._train).add(report)
