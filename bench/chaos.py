@@ -15,6 +15,13 @@ learner's summary.json (`_accounting.account`):
   e  actor a1 SIGINT while the router is stopped (SIGSTOP); the router is thawed once a1 has exited
      (or after --freeze-s), and a1 is started again with the same id
   f  no fault (baseline)
+  g  flood: --flood-count payloads of --flood-mib MiB (200 of 8 by default) on a1's transition key,
+     as fast as the bench's own Zenoh client can put them; figures: how many the learner counted
+     (`oversized`), the rest dropped by Zenoh's receive limit before Steady sees them, and the
+     learner's RSS before and after
+  h  sequence jump: one of a1's real batches published again with seq + 2**30 and oldest_held = that
+     seq (same content, so the wire count is not inflated); figures: the learner's implausible_seq
+     and lost counters (0 lost: the jump moves nothing)
 
 Figures per scenario: produced (actor steps), seen on the wire, in the learner's buffer, received past
 the budget, lost raw (produced - buffer - past budget) and unaccounted (lost raw minus the counters
@@ -23,9 +30,9 @@ themselves (the learner's lost and duplicates count batches, so they are shown b
 subtracted). A killed actor writes no summary: its production is estimated from the wire (see
 `_accounting`).
 
-    .venv/bin/python bench/chaos.py                      # all six, budget 12,000 (about 20 min)
+    .venv/bin/python bench/chaos.py                      # all eight, budget 12,000 (about 25 min)
     .venv/bin/python bench/chaos.py --scenarios b,f --short
-    .venv/bin/python bench/chaos.py --smoke   # scenario d, budget 600, 2 actors at 100 Hz: SMOKE figures
+    .venv/bin/python bench/chaos.py --smoke   # d and h, budget 600, 2 actors at 100 Hz: SMOKE figures
 """
 
 from __future__ import annotations
@@ -56,7 +63,10 @@ SCENARIOS = {
     "d": "actor SIGKILL + restart",
     "e": "actor SIGINT during a router cut",
     "f": "no fault",
+    "g": "flood of oversized payloads on an actor's key",
+    "h": "one sequence jump of 2**30 in an actor's stream",
 }
+JUMP = 2**30
 
 
 def _router_kill(topo: Topology, args: argparse.Namespace, events: list[str]) -> None:
@@ -116,13 +126,69 @@ def _actor_interrupt_in_cut(topo: Topology, args: argparse.Namespace, events: li
     events.append("a1 restarted")
 
 
-FAULTS: dict[str, Callable[[Topology, argparse.Namespace, list[str]], None] | None] = {
+def _rss_mib(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def _flood(topo: Topology, args: argparse.Namespace, events: list[str]) -> dict[str, Any]:
+    import zenoh
+
+    assert topo.wire is not None and topo.learner is not None
+    pid = topo.learner.popen.pid
+    before = _rss_mib(pid)
+    publisher = topo.wire.session.declare_publisher(
+        topo.wire.keys.transitions("a1"), congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    payload = bytes(int(args.flood_mib * 1024 * 1024))
+    started = time.monotonic()
+    for _ in range(args.flood_count):
+        publisher.put(payload)
+    took = time.monotonic() - started
+    publisher.undeclare()
+    time.sleep(2.0)
+    after = _rss_mib(pid)
+    events.append(
+        f"flooded {args.flood_count} x {args.flood_mib:g} MiB on a1's key in {took:.1f} s; "
+        f"learner RSS {before:.0f} -> {after:.0f} MiB"
+    )
+    return {"flood_sent": args.flood_count, "flood_rss_mib": [round(before), round(after)], "flood_s": took}
+
+
+def _sequence_jump(topo: Topology, args: argparse.Namespace, events: list[str]) -> dict[str, Any]:
+    from dataclasses import replace
+
+    from steady_shared.protocol.codec import decode, encode
+    from steady_shared.protocol.messages import TransitionBatch
+
+    assert topo.wire is not None
+    captured: list[bytes] = []
+    key = topo.wire.keys.transitions("a1")
+    subscriber = topo.wire.session.declare_subscriber(key, lambda s: captured.append(s.payload.to_bytes()))
+    deadline = time.monotonic() + 30
+    while not captured and time.monotonic() < deadline:
+        time.sleep(0.05)
+    subscriber.undeclare()
+    if not captured:
+        raise RuntimeError("no batch of a1 crossed the router in 30 s")
+    real = decode(captured[0], expect=TransitionBatch)
+    forged = replace(real, seq=real.seq + JUMP, oldest_held=real.seq + JUMP)
+    topo.wire.session.put(key, encode(forged))
+    events.append(f"a1's batch {real.seq} (incarnation {real.incarnation}) sent again as {forged.seq}")
+    return {"jump_from_seq": real.seq}
+
+
+FAULTS: dict[str, Callable[[Topology, argparse.Namespace, list[str]], dict[str, Any] | None] | None] = {
     "a": _router_kill,
     "b": _router_freeze,
     "c": _learner_kill,
     "d": _actor_kill,
     "e": _actor_interrupt_in_cut,
     "f": None,
+    "g": _flood,
+    "h": _sequence_jump,
 }
 
 
@@ -154,7 +220,7 @@ def run_scenario(key: str, args: argparse.Namespace, out: Path) -> dict[str, Any
             events.append(
                 f"fault at {topo.wire.total()} transitions on the wire, {time.monotonic() - started:.1f} s"
             )
-            fault(topo, args, events)
+            row.update(fault(topo, args, events) or {})
         row["exit_codes"] = topo.finish(timeout_s=args.budget / (args.actors * args.hz) * 3 + 300)
         row.update(account(topo.incarnations(), topo.learner_summary(), topo.wire.by_actor()).as_dict())
         row["wire_undecodable"] = topo.wire.undecodable
@@ -164,7 +230,21 @@ def run_scenario(key: str, args: argparse.Namespace, out: Path) -> dict[str, Any
         row["wire_by_actor"] = topo.wire.by_actor()
         row["wire_by_incarnation"] = topo.wire.by_incarnation()
         row["learner_actors"] = topo.learner_summary().get("actors", {})
-        row["learner_counters"] = topo.learner_summary().get("counters", {})
+        counters = row["learner_counters"] = topo.learner_summary().get("counters", {})
+        if key == "g":
+            counted = counters.get("transport/rejected/oversized", 0)
+            row["notes"] = [
+                f"flood: {row['flood_sent']} sent, {counted} counted oversized by the learner, "
+                f"{row['flood_sent'] - counted} dropped by Zenoh's receive limit (max message + 64 KiB) "
+                f"before Steady saw them; learner RSS {row['flood_rss_mib'][0]} -> "
+                f"{row['flood_rss_mib'][1]} MiB"
+            ]
+        if key == "h":
+            row["notes"] = [
+                "sequence jump: implausible_seq "
+                f"{counters.get('transport/rejected/implausible_seq', 0)}, lost "
+                f"{counters.get('transport/lost', 0)}, duplicates {counters.get('transport/duplicates', 0)}"
+            ]
         row["actor_summaries"] = {
             inc.actor_id + f"#{i}": inc.summary for i, inc in enumerate(topo.incarnations())
         }
@@ -182,7 +262,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated, of a,b,c,d,e,f")
+    parser.add_argument(
+        "--scenarios", default=",".join(SCENARIOS), help="comma-separated, of " + ",".join(SCENARIOS)
+    )
     parser.add_argument("--short", action="store_true", help="budget 3,000, router down 3 s, freeze 10 s")
     parser.add_argument("--budget", type=int, default=None, help="learner budget (default 12,000)")
     parser.add_argument("--actors", type=int, default=2)
@@ -192,12 +274,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--freeze-s", type=float, default=None, help="default 30 (short: 10)")
     parser.add_argument("--checkpoint-every", type=int, default=None, help="learner checkpoint interval")
     parser.add_argument("--lease-ms", type=int, default=None, help="Zenoh link lease (default Zenoh's)")
+    parser.add_argument("--flood-count", type=int, default=200, help="scenario g: payloads to send")
+    parser.add_argument("--flood-mib", type=float, default=8.0, help="scenario g: size of each payload")
     add_run_arguments(parser, out_default="chaos-STAMP")
     smoke.add_flag(parser)
     args = parser.parse_args(argv)
     if args.smoke:
         smoke.banner("chaos")
-        args.scenarios, args.budget, args.actors, args.hz, args.checkpoint_every = "d", 600, 2, 100.0, 200
+        args.scenarios, args.budget, args.actors, args.hz, args.checkpoint_every = "d,h", 600, 2, 100.0, 200
         args.out = args.out or smoke.out("chaos")
     prepare_run(args)
     keys = [k.strip() for k in args.scenarios.split(",") if k.strip()]

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 from typing import Any, ClassVar
 
 import pytest
@@ -19,7 +20,7 @@ from steady_api.events import EventHub
 from steady_api.recorder import Recorder
 from steady_api.settings import ApiSettings
 from steady_api.telemetry import Telemetry
-from steady_shared.protocol.codec import encode
+from steady_shared.protocol.codec import decode, encode
 from steady_shared.protocol.keys import Keys
 from steady_shared.protocol.messages import EpisodeReport, LearnerStatus
 
@@ -173,3 +174,58 @@ def test_the_protocols_largest_values_are_stored_as_sent(
         assert run.counters == {"transport/lost": INT64_MAX, "nul\x00name": 2}
         points = dict(db.execute(select(models.MetricPoint.name, models.MetricPoint.step)).all())
         assert points == {"transport/lost": INT64_MAX, "train/loss": INT64_MAX}
+
+
+def _status(counters: dict[str, int], step: int) -> LearnerStatus:
+    return LearnerStatus(
+        run_id="r",
+        seq=step,
+        num_timesteps=step,
+        total_timesteps=10_000,
+        n_updates=step,
+        weights_version=1,
+        episodes=0,
+        counters=counters,
+        metrics={"train/critic_loss": 1.0},
+    )
+
+
+def test_a_rise_of_a_health_counter_is_a_health_event(
+    recorder: tuple[FlakyRecorder, sessionmaker[Session], Telemetry],
+) -> None:
+    """Issue 18: the critic's loss exploding is a learner counter (health/critic_loss_explosions) and,
+    each time it rises, an api event."""
+    rec, _, _ = recorder
+    keys = Keys("r")
+    name = "health/critic_loss_explosions"
+    for counters, step in (({}, 100), ({name: 1}, 200), ({name: 1}, 300), ({name: 3}, 400)):
+        status = encode(_status({"transport/transitions": step, **counters}, step))
+        rec.bridge.inbox.put(
+            Inbound("status", "r", keys.learner_status(), payload=status, received=time.time())
+        )
+        assert rec.wait_idle(10)
+    health = [e.data for e in rec.hub._recent if e.type == "health"]
+    assert health == [
+        {"counter": name, "value": 1, "previous": 0, "step": 200},
+        {"counter": name, "value": 3, "previous": 1, "step": 400},
+    ]
+
+
+def test_a_report_received_live_and_caught_up_is_stored_once(
+    recorder: tuple[FlakyRecorder, sessionmaker[Session], Telemetry],
+) -> None:
+    """The api's catch-up from episodes.csv may read a report it also received live: stored once, in
+    one transaction or across two; an actor restarted without its spool (seq and episode from 0
+    again, another return) is another report."""
+    rec, sessions, _ = recorder
+    first = report("a", 0)
+    rec.bridge.inbox.put(episode("a", 0, first))
+    rec.bridge.inbox.put(episode("a", 0, first))  # the same batch of the recorder
+    assert rec.wait_idle(10)
+    rec.bridge.inbox.put(replace(episode("a", 0, first), run_step=100))  # a later transaction
+    restarted = replace(decode(first, expect=EpisodeReport), episode_return=-2.0)
+    rec.bridge.inbox.put(episode("a", 0, encode(restarted)))
+    assert rec.wait_idle(10)
+    with sessions() as db:
+        returns = sorted(e.episode_return for e in db.scalars(select(models.Episode)))
+    assert returns == [-2.0, -1.0] and rec.duplicates == 2

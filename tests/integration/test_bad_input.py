@@ -23,7 +23,7 @@ from steady_shared.protocol.messages import (
 )
 from steady_shared.zenoh.session import ZenohSettings, open_session
 
-from .conftest import Processes, endpoint, read_json, wait_exit, wait_until
+from .conftest import Child, Processes, endpoint, read_json, wait_exit, wait_until
 
 KEYS = Keys("test")
 OBS = BoxSpace.of(np.array([-1, -1, -8], np.float32), np.array([1, 1, 8], np.float32))  # Pendulum-v1
@@ -254,6 +254,92 @@ def test_killer_messages_and_forged_sequences_leave_the_learner_ingesting(
     assert wait_exit(learner, 60) == 0
 
 
+def _raw_actor(
+    processes: Processes, peer: zenoh.Session, run_dir: Path, *learner_args: str
+) -> tuple[Child, StatusWatch, zenoh.Publisher]:
+    """A learner that keeps running, its status watched, and the test's peer admitted as actor "raw"
+    with a blocking publisher on its transition key."""
+    learner = processes.learner(run_dir, "-p", "n_timesteps=100000", "--keep-running", *learner_args)
+    watch = StatusWatch(peer)
+    assert _ask_hello(peer, _hello("raw")).accepted
+    publisher = peer.declare_publisher(
+        KEYS.transitions("raw"), congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    return learner, watch, publisher
+
+
+def test_a_flood_of_oversized_payloads_is_counted_up_to_zenohs_receive_limit(
+    processes: Processes, peer: zenoh.Session, tmp_path: Path
+) -> None:
+    """Issue 18: of 200 payloads of 8 MiB only about half appeared as `oversized`. Every payload up to
+    Zenoh's receive limit (the learner's --max-message-bytes, 1 MiB, plus 64 KiB) reaches the learner
+    and is counted; larger ones Zenoh may drop while reassembling, before Steady sees them (documented
+    in docs/protocol.md, no counter can see them). Either way the learner ingests on."""
+    run_dir = tmp_path / "run"
+    learner, watch, publisher = _raw_actor(processes, peer, run_dir)
+    just_over = bytes(1024 * 1024 + 48 * 1024)  # over the learner's limit, under Zenoh's
+    for _ in range(100):
+        publisher.put(just_over)
+    wait_until(lambda: watch.counter("transport/rejected/oversized") == 100, 60, "100 counted of 100")
+    for _ in range(20):
+        publisher.put(bytes(8 * 1024 * 1024))
+    time.sleep(2.0)
+    assert 100 <= watch.counter("transport/rejected/oversized") <= 120
+    publisher.put(encode(_batch(0)))
+    wait_until(lambda: watch.counter("transport/transitions") == 8, 30, "a good batch after the flood")
+    assert learner.returncode is None
+    learner.interrupt()
+    assert wait_exit(learner, 60) == 0
+
+
+def _pendulum_batch(seq: int, *, angular: float = 0.5, reward: float = -3.0) -> bytes:
+    """A Pendulum-like batch of 8 transitions: observations inside the space, a usual reward."""
+    batch = _batch(seq)
+    batch.observations[:] = [0.6, 0.8, angular]
+    batch.next_observations[:] = [0.6, 0.8, angular]
+    batch.rewards[:] = reward
+    return encode(batch)
+
+
+@pytest.mark.parametrize("bounds", ["on", "off"])
+def test_poison_inside_the_absolute_bounds(
+    processes: Processes, peer: zenoh.Session, tmp_path: Path, bounds: str
+) -> None:
+    """Issue 18: observations and rewards of 9.9e5 (inside the absolute bound of 1e6) were trained on
+    and the critic's loss reached 2.8e11 with no word. With the run's bounds on (the default) they are
+    refused, by kind; with them off (--observation-slack inf --reward-scale-factor inf) the critic's
+    loss explodes and the learner counts it (health/critic_loss_explosions, an api event)."""
+    off = ["--observation-slack", "inf", "--reward-scale-factor", "inf"] if bounds == "off" else []
+    learner, watch, publisher = _raw_actor(processes, peer, tmp_path / "run", *off)
+    for seq in range(150):  # 1,200 usual transitions: past the reward scale's warm-up and training
+        publisher.put(_pendulum_batch(seq, angular=float(seq % 16) - 8.0))
+    wait_until(lambda: watch.counter("transport/transitions") == 1200, 60, "the usual batches")
+    wait_until(lambda: watch.n_updates() > 600, 120, "gradient steps on the usual batches")
+    seq = 150
+    for _ in range(4):
+        publisher.put(_pendulum_batch(seq, angular=9.9e5))
+        publisher.put(_pendulum_batch(seq + 1, reward=-9.9e5))
+        seq += 2
+    if bounds == "on":
+        wait_until(lambda: watch.counter("transport/rejected/reward_scale") == 4, 30, "the refusals")
+        assert watch.counter("transport/rejected/outside_observation_space") == 4
+        assert watch.counter("transport/rejected_transitions") == 64
+    else:
+        for _ in range(30):  # training on after the poison
+            publisher.put(_pendulum_batch(seq))
+            seq += 1
+        wait_until(lambda: watch.counter("health/critic_loss_explosions") >= 1, 120, "the explosion counted")
+        assert (
+            watch.counter(
+                "transport/rejected",
+            )
+            == 0
+        )
+    assert learner.returncode is None
+    learner.interrupt()
+    assert wait_exit(learner, 60) == 0
+
+
 def test_one_sequence_jump_costs_no_real_data(
     processes: Processes, peer: zenoh.Session, tmp_path: Path
 ) -> None:
@@ -310,12 +396,7 @@ def test_poison_values_are_refused_and_training_goes_on(
     processes: Processes, peer: zenoh.Session, tmp_path: Path
 ) -> None:
     run_dir = tmp_path / "run"
-    learner = processes.learner(run_dir, "-p", "n_timesteps=100000", "--keep-running")
-    watch = StatusWatch(peer)
-    assert _ask_hello(peer, _hello("raw")).accepted
-    publisher = peer.declare_publisher(
-        KEYS.transitions("raw"), congestion_control=zenoh.CongestionControl.BLOCK
-    )
+    learner, watch, publisher = _raw_actor(processes, peer, run_dir)
     for seq in range(8):  # finite but absurd: these used to make training produce NaN and exit 1
         poison = _batch(seq)
         poison.observations[:] = 3e38

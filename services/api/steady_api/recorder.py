@@ -49,6 +49,10 @@ from steady_api.telemetry import Telemetry
 log = logging.getLogger(__name__)
 
 BATCH = 500
+Event = tuple[str, str, dict[str, Any]]
+"""(type, run id, data) of an event the recorder publishes once its transaction committed."""
+HEALTH = "health/"
+"""Learner counters of training health (`health/critic_loss_explosions`): each rise is a `health` event."""
 PER_WORKER = "worker/"
 """Counters of one worker (`worker/{actor_id}/...`, PPO/A2C): kept with the run's counters (the workers
 listing reads them) but not stored as series, which would be up to 3 x 256 points a second."""
@@ -196,7 +200,9 @@ class Recorder:
                         )
                     )
                     continue
-                if result is not None:
+                if isinstance(result, list):
+                    events.extend(result)
+                elif result is not None:
                     events.append(result)
                 recorded[item.kind] = recorded.get(item.kind, 0) + 1
             if self._batch_points:
@@ -347,7 +353,7 @@ class Recorder:
         )
         return any(d == report.deterministic and r == report.episode_return for d, r in rows)
 
-    def _status(self, db: Session, item: Inbound) -> tuple[str, str, dict[str, Any]] | None:
+    def _status(self, db: Session, item: Inbound) -> list[tuple[str, str, dict[str, Any]]] | None:
         assert item.payload is not None
         status = decode(item.payload, expect=LearnerStatus)
         if status.run_id != item.run_id:
@@ -360,6 +366,7 @@ class Recorder:
         run.n_updates = status.n_updates
         run.weights_version = max(run.weights_version, status.weights_version)
         run.episodes = status.episodes
+        before = dict(run.counters or {})
         run.counters = dict(status.counters)
         run.status_metrics = finite
         run.last_status_at = _when(item.received)
@@ -394,7 +401,13 @@ class Recorder:
             "metrics": finite,
             "counters": dict(status.counters),
         }
-        return ("status", item.run_id, data)
+        events = [("status", item.run_id, data)]
+        for name, value in sorted(status.counters.items()):
+            if name.startswith(HEALTH) and value > int(before.get(name, 0)):
+                health = {"counter": name, "value": value, "previous": int(before.get(name, 0)), "step": step}
+                events.append(("health", item.run_id, health))
+                log.warning("run %s: %s rose to %d at step %d", item.run_id, name, value, step)
+        return events
 
     def _weights(self, db: Session, item: Inbound) -> tuple[str, str, dict[str, Any]] | None:
         payload = self.bridge.cached_weights(item.run_id)
@@ -439,9 +452,7 @@ class Recorder:
             self._learner_left.add(item.run_id)
         return ("learner", item.run_id, {"online": run.learner_online})
 
-    _HANDLERS: ClassVar[
-        dict[str, Callable[[Recorder, Session, Inbound], tuple[str, str, dict[str, Any]] | None]]
-    ] = {
+    _HANDLERS: ClassVar[dict[str, Callable[[Recorder, Session, Inbound], Event | list[Event] | None]]] = {
         "episode": _episode,
         "status": _status,
         "weights": _weights,

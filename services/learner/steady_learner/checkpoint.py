@@ -37,6 +37,8 @@ class LearnerState:
     counters: dict[str, int] = field(default_factory=dict)
     sequences: dict[str, dict[str, int]] = field(default_factory=dict)
     """Per-actor sequence state as of `wal_counted`."""
+    bounds: dict[str, float] = field(default_factory=dict)
+    """The bounds the run learned (ingest's `RunBounds.to_dict`) as of `wal_counted`."""
     wal_drained: int = -1
     """Write-ahead log position of the last batch the saved replay buffer holds (-1: none)."""
     wal_counted: int = -1

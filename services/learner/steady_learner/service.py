@@ -49,6 +49,7 @@ from steady_learner.intake.bounds import ValueBounds
 from steady_learner.intake.handover import Handover
 from steady_learner.intake.inbox import Inbox
 from steady_learner.intake.ingest import Admission, Ingest
+from steady_learner.intake.run_bounds import RunBounds
 from steady_learner.intake.spill import Spill
 from steady_learner.intake.wal import WriteAheadLog
 from steady_learner.presence import ActorPresence
@@ -94,6 +95,9 @@ class Learner:
             max_actors=settings.max_actors,
             refusal=algorithm.refusal,
             spaces=settings.spaces,
+            run_bounds=RunBounds(
+                observation_slack=settings.observation_slack, reward_scale_factor=settings.reward_scale_factor
+            ),
         )
         algorithm.count = self.ingest.count
         self.presence = ActorPresence(self.keys, settings.drain_timeout_s)
@@ -403,7 +407,9 @@ class Learner:
         self.state.weights_version = max(self.state.weights_version, checkpoint.last_published(directory))
         obs_space, act_space = self.algorithm.saved_spaces(directory)
         self.ingest.fix_spaces(obs_space, act_space)
-        self.ingest.restore(self.state.sequences, self.state.counters, self.state.wal_counted)
+        self.ingest.restore(
+            self.state.sequences, self.state.counters, self.state.wal_counted, self.state.bounds
+        )
         self.handover.drained_position = self.state.wal_drained
         self.algorithm.restore(
             directory, obs_space, act_space, self.state.algorithm_state, self.state.num_timesteps
@@ -507,6 +513,7 @@ class Learner:
         snapshot = self.ingest.snapshot()
         self.state.counters = snapshot.counters
         self.state.sequences = snapshot.sequences
+        self.state.bounds = snapshot.bounds
         self.state.wal_counted = snapshot.position
         self.state.wal_drained = settled
         checkpoint.save_state(directory, self.state)

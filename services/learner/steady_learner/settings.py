@@ -24,6 +24,8 @@ from steady_shared.params.run import (
 from steady_shared.protocol.spaces import RunSpaces
 from steady_shared.zenoh.session import ZenohSettings, add_zenoh_arguments, zenoh_settings_from_args
 
+from steady_learner.intake.run_bounds import DEFAULT_OBSERVATION_SLACK, DEFAULT_REWARD_SCALE_FACTOR
+
 DEFAULT_MAX_MESSAGE_BYTES = 1024 * 1024
 """1 MiB: a 64-transition batch of a 376-dim observation (Humanoid) is ~200 KB, of Pendulum ~3 KB."""
 DEFAULT_MAX_ABS_VALUE = 1e6
@@ -73,6 +75,12 @@ class LearnerSettings:
     max_abs_observation: float = DEFAULT_MAX_ABS_VALUE
     """A batch with an observation beyond this magnitude is refused (``out_of_bounds``)."""
     max_abs_reward: float = DEFAULT_MAX_ABS_VALUE
+    observation_slack: float = DEFAULT_OBSERVATION_SLACK
+    """Observations beyond this many range widths outside the observation space's finite bounds are
+    refused (`outside_observation_space`; inf: off). steady_learner.intake.run_bounds."""
+    reward_scale_factor: float = DEFAULT_REWARD_SCALE_FACTOR
+    """After the warm-up, rewards beyond this many times the largest one accepted so far are refused
+    (`reward_scale`; inf: off)."""
     """A batch with a reward beyond this magnitude is refused (``out_of_bounds``)."""
     max_abs_action: float = DEFAULT_MAX_ABS_VALUE
     """PPO/A2C: a batch with an action beyond this magnitude is refused (``out_of_bounds``); their
@@ -158,6 +166,9 @@ class LearnerSettings:
             value = getattr(self, name)
             if not (0 < value < float("inf")):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
+        for name in ("observation_slack", "reward_scale_factor"):
+            if not getattr(self, name) > 0:  # inf turns the check off
+                raise ValueError(f"{name} must be > 0 (inf: off), got {getattr(self, name)}")
 
     @property
     def channel_capacity(self) -> int:
@@ -208,6 +219,20 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=DEFAULT_MAX_ABS_VALUE,
         help="Refuse batches with a reward beyond this magnitude (default 1e6).",
+    )
+    parser.add_argument(
+        "--observation-slack",
+        type=float,
+        default=DEFAULT_OBSERVATION_SLACK,
+        help="Refuse observations more than this many range widths outside the observation space's "
+        "finite bounds (default 1; inf: off).",
+    )
+    parser.add_argument(
+        "--reward-scale-factor",
+        type=float,
+        default=DEFAULT_REWARD_SCALE_FACTOR,
+        help="After 1,000 transitions, refuse rewards beyond this many times the largest accepted so far "
+        "(default 1000; inf: off).",
     )
     parser.add_argument(
         "--max-abs-action",
@@ -288,6 +313,8 @@ def settings_from_args(args: argparse.Namespace) -> LearnerSettings:
         max_message_bytes=args.max_message_bytes,
         max_abs_observation=args.max_abs_observation,
         max_abs_reward=args.max_abs_reward,
+        observation_slack=args.observation_slack,
+        reward_scale_factor=args.reward_scale_factor,
         max_abs_action=args.max_abs_action,
         max_actors=args.max_actors,
         spaces=None if args.spaces is None else RunSpaces.load(args.spaces),

@@ -16,7 +16,12 @@ DEFAULT_MAX_ABS_REWARD = 1e6
 
 
 class OutOfBounds(ValueError):
-    """A batch holds a value beyond the run's bound; ``str()`` names the field and the bound."""
+    """A batch holds a value beyond the run's bound; ``str()`` names the field and the bound, `kind`
+    the counter it is refused under (`transport/rejected/<kind>`)."""
+
+    def __init__(self, message: str, kind: str = "out_of_bounds") -> None:
+        super().__init__(message)
+        self.kind = kind
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from steady_shared.protocol.spaces import RunSpaces, action_space_problem
 from steady_shared.ratelog import RateLimitedLog
 
 from steady_learner.intake.bounds import OutOfBounds, ValueBounds
+from steady_learner.intake.run_bounds import RunBounds
 from steady_learner.intake.sequence import (
     ActorSequence,
     Decision,
@@ -100,6 +101,8 @@ class Snapshot:
     sequences: dict[str, dict[str, int]]
     counters: dict[str, int]
     position: int
+    bounds: dict[str, float]
+    """The run's learned bounds (`RunBounds.to_dict`)."""
 
 
 class Ingest:
@@ -117,6 +120,7 @@ class Ingest:
         refusal: Callable[[ActorHello], str] | None = None,
         spaces: RunSpaces | None = None,
         clock: Callable[[], float] = time.time,
+        run_bounds: RunBounds | None = None,
     ) -> None:
         self.run_id = run_id
         self.clock = clock
@@ -124,6 +128,8 @@ class Ingest:
         self.exploration = exploration
         self.max_message_bytes = max_message_bytes
         self.bounds = bounds or ValueBounds()
+        self.run_bounds = run_bounds or RunBounds()
+        """The bounds that follow the run (its observation space, the reward scale it has seen)."""
         self.max_actors = max_actors
         self.journal = journal
         self.refusal = refusal
@@ -322,10 +328,11 @@ class Ingest:
                 batch, self.observation_space, self.action_space, action_tolerance=tolerance
             )
             self.bounds.check(batch)
+            self.run_bounds.check(batch, self.observation_space)
         except ProtocolError as error:
             return error.kind, str(error)
         except OutOfBounds as error:
-            return "out_of_bounds", str(error)
+            return error.kind, str(error)
         return None
 
     def _commit(
@@ -349,6 +356,7 @@ class Ingest:
             self.counters["transport/rejected_transitions"] += batch.size
             return False
         state.transitions += batch.size
+        self.run_bounds.learn(batch)
         self.counters["transport/transitions"] += batch.size
         self.counters["transport/batches"] += 1
         return True
@@ -398,7 +406,7 @@ class Ingest:
             elif kind != RECORD_BATCH:
                 raise ValueError(f"unknown journal record kind {kind}")
             batch = decode(body, max_bytes=self.max_message_bytes, expect=TransitionBatch)
-            if counted:
+            if counted:  # in the checkpoint's counters (and its learned bounds) already
                 return batch if problem is None else None
             state = self.sequences.get(batch.actor_id)
             if state is None:
@@ -421,6 +429,7 @@ class Ingest:
                 sequences={a: s.to_dict() for a, s in self.sequences.items()},
                 counters=dict(self.counters),
                 position=self._position,
+                bounds=self.run_bounds.to_dict(),
             )
 
     def sequence_state(self) -> dict[str, dict[str, int]]:
@@ -428,13 +437,18 @@ class Ingest:
         return self.snapshot().sequences
 
     def restore(
-        self, sequences: dict[str, dict[str, int]], counters: dict[str, int] | None = None, position: int = -1
+        self,
+        sequences: dict[str, dict[str, int]],
+        counters: dict[str, int] | None = None,
+        position: int = -1,
+        bounds: dict[str, float] | None = None,
     ) -> None:
         """Restore a checkpoint's snapshot; each actor's accounting applies when it says hello again."""
         with self._lock:
             self.sequences = {a: ActorSequence.from_dict(raw) for a, raw in sequences.items()}
             self.counters.update(counters or {})
             self._position = position
+            self.run_bounds.restore(bounds or {})
 
     def count(self, name: str, amount: int = 1) -> None:
         """Add to a counter from another thread."""

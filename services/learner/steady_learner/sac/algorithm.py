@@ -15,6 +15,7 @@ from steady_shared.exploration.strategies import Exploration
 from steady_shared.params.sac import OffPolicyParams, SACParams
 from steady_shared.policies.sac_actor import PolicyConfig
 from steady_shared.protocol.messages import BoxSpace, TransitionBatch
+from steady_shared.ratelog import RateLimitedLog
 
 from steady_learner import checkpoint
 from steady_learner.algorithm import Algorithm
@@ -23,6 +24,8 @@ from steady_learner.common.sb3_setup import prepare_model
 from steady_learner.sac.episode_steps import EpisodeSteps
 from steady_learner.sac.export import export_actor
 from steady_learner.sac.guard import TrainingGuard
+from steady_learner.sac.health import COUNTER as HEALTH_COUNTER
+from steady_learner.sac.health import EXPLOSION_FACTOR, CriticLossWatch
 from steady_learner.sac.model import build_sac, load_sac, model_spaces
 from steady_learner.sac.replay_buffer import extend, scale_actions
 from steady_learner.sac.schedule import UpdateSchedule
@@ -59,6 +62,8 @@ class SACAlgorithm(Algorithm):
         self._train_metrics: dict[str, float] = {}
         """The latest train/* values SB3 logged (actor_loss, critic_loss, ent_coef, std, ...)."""
         self._guard: TrainingGuard | None = None
+        self._loss_watch = CriticLossWatch()
+        self._health_log = RateLimitedLog(log, burst=3, interval_s=30.0)
         self._guarded_version = -2
         """Weights version when the guard last took its snapshot."""
         self._published_version = -1
@@ -231,8 +236,20 @@ class SACAlgorithm(Algorithm):
         for name, value in model.logger.name_to_value.items():
             if name.startswith("train/") and isinstance(value, int | float) and not isinstance(value, bool):
                 self._train_metrics[name] = float(value)
+        self._watch_critic_loss(model.logger.name_to_value.get("train/critic_loss"))
         self._updates_since_publish += steps
         return True
+
+    def _watch_critic_loss(self, loss: object) -> None:
+        if not isinstance(loss, int | float) or not self._loss_watch.observe(float(loss)):
+            return
+        self.count(HEALTH_COUNTER, 1)
+        self._health_log.warning(
+            "critic_loss",
+            f"critic loss {float(loss):.3g} is more than {EXPLOSION_FACTOR:g} times its usual "
+            f"{self._loss_watch.typical:.3g} ({self._loss_watch.explosions} chunk(s) so far): the data "
+            "may be poisoned or the learning rate too high",
+        )
 
     def _training_guard(self, model: SAC | TD3) -> TrainingGuard:
         """The guard of this model, with a fresh snapshot after each publish: the state it restores is
