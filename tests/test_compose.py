@@ -333,6 +333,7 @@ def test_the_secure_learner_and_api_take_the_security_folder(monkeypatch: pytest
     assert "zenoh_security" in ApiSettings.model_fields  # STEADY_ZENOH_SECURITY
 
 
+@pytest.mark.process  # steady-certs runs openssl
 def test_the_secure_api_serves_https_that_setup_and_robots_verify(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

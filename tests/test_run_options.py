@@ -49,7 +49,8 @@ OWN: dict[str, set[str]] = {
         *("--max-abs-reward", "--max-abs-action", "--max-actors", "--max-pending-queries"),
         *("--inbox-queue-batches", "--max-spilled-batches", "--channel-bytes", "--wal-fsync"),
         *("--no-resume", "--keep-running", "--drain-timeout-s", "--exploration", "-e"),
-        *("--exploration-param", "--final-eval-timeout-s", *ZENOH),
+        *("--exploration-param", "--final-eval-timeout-s", "--spaces", "--observation-slack"),
+        *("--reward-scale-factor", *ZENOH),
     },
     "actor": {
         *("-h", "--help", "--run-id", "--actor-id", "--env", "--env-kwargs", "--wrapper", "--env-import"),
@@ -58,7 +59,7 @@ OWN: dict[str, set[str]] = {
         *("--swap-at", "--sde-sample-freq", "--max-steps", "--max-episodes", "--eval-episodes"),
         *("--eval-every-steps", "--eval-between-episodes", "--hello-timeout-s", "--rt-priority", "--cpu"),
         *("--summary-file", "--api-url", "--token", "--token-file", "--allow-env", "--allow-import"),
-        *("--allow-wrapper", "--allow-file", *ZENOH),
+        *("--allow-wrapper", "--allow-file", "--api-ca", *ZENOH),
     },
     "launcher": {
         *("-h", "--help", "--env", "--run-id", "--runs-dir", "--hyperparams", "--hyperparams-entry"),
@@ -71,7 +72,17 @@ OWN: dict[str, set[str]] = {
     },
 }
 """Each entry point's own flags: not options of the run."""
-API_OWN = {"name", "run_id", "env", "env_kwargs", "env_imports", "wrappers", "hyperparams", "exploration"}
+API_OWN = {
+    "name",
+    "run_id",
+    "env",
+    "env_kwargs",
+    "env_imports",
+    "wrappers",
+    "spaces",
+    "hyperparams",
+    "exploration",
+}
 """RunSpec fields that are not run options here (each has a declaration of its own, or is the api's)."""
 
 

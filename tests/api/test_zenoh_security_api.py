@@ -103,6 +103,7 @@ def test_security_needs_the_external_executor() -> None:
     assert ApiSettings(zenoh_security="/secrets/api", executor="external").zenoh_security == "/secrets/api"
 
 
+@pytest.mark.process  # steady-certs runs openssl
 def test_passwords_are_never_served_over_plain_http_beyond_loopback(secrets: Path) -> None:
     """Issue 15 item 7: in compose the robots fetched their Zenoh password from http://api:8000."""
     api_folder = str(secrets / "api")
