@@ -35,7 +35,7 @@ from steady_actor.control.rollout_loop import RolloutLoop
 from steady_actor.control.sac_loop import SWAP_POINTS, ControlLoop, LoopSettings
 from steady_actor.envs.build import make_env
 from steady_actor.envs.errors import EnvSpecError
-from steady_actor.transport.link import ActorLink, HelloRefused
+from steady_actor.transport.link import ActorLink, HelloRefused, StoppedWaiting
 from steady_actor.transport.spool_dir import SpoolError
 
 log = logging.getLogger("steady_actor")
@@ -295,6 +295,9 @@ def main(argv: list[str] | None = None) -> int:
     except HelloRefused as error:
         log.error("the learner refused this actor: %s", error)
         return 2
+    except StoppedWaiting as error:
+        log.warning("%s: nothing was sent", error)
+        return 0
     except TimeoutError as error:
         log.error("%s", error)
         return 3
@@ -345,12 +348,14 @@ def run_actor(
             ack_timeout_s=args.ack_timeout_s,
         )
         try:
-            reply = link.handshake(args.hello_timeout_s)
+            reply = link.handshake(args.hello_timeout_s, stop, where=zenoh_settings.describe())
             log.info("joined run %s (learner weights version %d)", args.run_id, reply.weights_version)
             link.start()
             link.fetch_latest_weights(timeout_s=2.0)
             needs_weights = reply.use_sde_at_warmup or reply.learning_starts == 0 or args.role == "eval"
-            if needs_weights and not link.wait_for_weights(args.hello_timeout_s):
+            if needs_weights and not link.wait_for_weights(args.hello_timeout_s, stop):
+                if stop.is_set():
+                    raise StoppedWaiting("stopped while waiting for the learner's first weights")
                 raise TimeoutError("no weights arrived from the learner")
             loop: ControlLoop | RolloutLoop
             try:

@@ -150,6 +150,15 @@ class ZenohSettings:
             return []
         return [endpoint for endpoint in self.listening() if not loopback(endpoint)]
 
+    def describe(self) -> str:
+        """Where this session looks for the others, for a person: "zenoh client of tcp/..."."""
+        parts = [f"zenoh {self.mode}"]
+        if self.connect:
+            parts.append("connecting to " + ", ".join(self.endpoints(self.connect)))
+        if self.listening():
+            parts.append("listening on " + ", ".join(self.endpoints(self.listening())))
+        return " ".join(parts)
+
     def endpoints(self, endpoints: tuple[str, ...]) -> list[str]:
         """`endpoints` as this session uses them: tcp/ becomes tls/ with security on."""
         if self.security is None:

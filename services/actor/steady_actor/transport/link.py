@@ -67,6 +67,14 @@ class HelloRefused(RuntimeError):
     """The learner refused this actor; the message is the learner's reason."""
 
 
+class StoppedWaiting(RuntimeError):
+    """A stop (SIGINT, SIGTERM) came while the actor waited for the learner's answer or weights."""
+
+
+WAITING_REPORT_S = 10.0
+"""While no learner answers, the actor says it is still waiting this often."""
+
+
 class ActorLink:
     """The actor's Zenoh session: hello, outgoing data, incoming weights and commands."""
 
@@ -218,19 +226,40 @@ class ActorLink:
             )
 
     # -- handshake -------------------------------------------------------------------------------
-    def handshake(self, timeout_s: float) -> HelloReply:
-        """Say hello until the learner answers (or `timeout_s` passes); raise HelloRefused if refused."""
-        deadline = time.monotonic() + timeout_s
+    def handshake(self, timeout_s: float, stop: threading.Event | None = None, where: str = "") -> HelloReply:
+        """Say hello until the learner answers (or `timeout_s` passes); raise HelloRefused if refused,
+        StoppedWaiting at once when `stop` is set. While nobody answers it says what it waits for,
+        where (`where`: the Zenoh endpoints) and for how long, every `WAITING_REPORT_S`."""
+        started = time.monotonic()
+        deadline = started + timeout_s
+        next_report = started
+        key = self.keys.hello_from(self.hello.actor_id)
+        stop = stop if stop is not None else threading.Event()
         while True:
-            reply = self._ask_hello(timeout_s=min(2.0, max(0.1, deadline - time.monotonic())))
+            if stop.is_set():
+                raise StoppedWaiting(f"stopped while waiting for the learner on {key}")
+            reply = self._ask_hello(timeout_s=min(1.0, max(0.1, deadline - time.monotonic())))
             if reply is not None:
                 if not reply.accepted:
                     raise HelloRefused(reply.reason)
                 return reply
-            if time.monotonic() >= deadline:
-                key = self.keys.hello_from(self.hello.actor_id)
-                raise TimeoutError(f"no learner answered on {key} within {timeout_s:.0f} s")
-            time.sleep(0.2)
+            now = time.monotonic()
+            if now >= deadline:
+                raise TimeoutError(
+                    f"no learner answered on {key}{where and f' ({where})'} within {timeout_s:.0f} s"
+                )
+            if now >= next_report:
+                log.warning(
+                    "waiting for the learner of run %s on %s%s: %.0f of %.0f s (--hello-timeout-s); "
+                    "Ctrl-C stops",
+                    self.hello.run_id,
+                    key,
+                    f" ({where})" if where else "",
+                    now - started,
+                    timeout_s,
+                )
+                next_report = now + WAITING_REPORT_S
+            stop.wait(0.2)
 
     def _ask_hello(self, timeout_s: float) -> HelloReply | None:
         answered = False
@@ -490,10 +519,11 @@ class ActorLink:
             ready, self._ready = self._ready, None
         return ready
 
-    def wait_for_weights(self, timeout_s: float) -> bool:
-        """Block (startup and episode boundaries only) until decoded weights are ready."""
+    def wait_for_weights(self, timeout_s: float, stop: threading.Event | None = None) -> bool:
+        """Block (startup and episode boundaries only) until decoded weights are ready; False after
+        `timeout_s`, or at once when `stop` is set."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not (stop is not None and stop.is_set()):
             with self._ready_lock:
                 if self._ready is not None:
                     return True
