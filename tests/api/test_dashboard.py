@@ -85,12 +85,14 @@ def _state(admin: httpx.Client, run_id: str) -> dict[str, Any]:
     return dict(response.json())
 
 
-def _wait_state(admin: httpx.Client, browser: Any, run_id: str, state: str, *later: str) -> None:
-    """The run reaches `state` over REST, then the page shows it, or one of the `later` states the run
-    may have moved on to meanwhile (stopping is brief when no actor is online: under load the page can
-    first show finished; the events list still has to show the transition)."""
+def _wait_state(
+    admin: httpx.Client, browser: Any, run_id: str, state: str, *later: str, suffix: str = ""
+) -> None:
+    """The run reaches `state` over REST, then the page shows it (with `suffix`), or one of the `later`
+    states the run may have moved on to meanwhile (stopping is brief when no actor is online: under
+    load the page can first show finished; the events list still has to show the transition)."""
     wait_until(lambda: _state(admin, run_id)["state"] == state, 30, f"the run to be {state} over REST")
-    shown = (state, *later)
+    shown = tuple(f"{s}{suffix}" for s in (state, *later))
     wait_until(lambda: _text(browser, "#run-state") in shown, 30, f"the page to show {' or '.join(shown)}")
 
 
@@ -215,9 +217,11 @@ def test_runs_curves_and_buttons(api: ApiServer, admin: httpx.Client, browser: A
     wait_until(lambda: "eval episode: arm-0 #7" in _text(browser, "#events"), 30, "the episode events")
 
     # Pause, Resume, then the emergency stop, each checked over REST
+    # an e-stopped run says so on the page, also once finished (issue 16: it read as "finished")
     for action, state in (("pause", "paused"), ("resume", "running"), ("estop", "stopping")):
         _click(browser, f'#controls button[data-action="{action}"]')
-        _wait_state(admin, browser, run_id, state, *(("finished",) if action == "estop" else ()))
+        later, suffix = (("finished",), " (emergency stop)") if action == "estop" else ((), "")
+        _wait_state(admin, browser, run_id, state, *later, suffix=suffix)
     assert _state(admin, run_id)["estopped"] is True
     wait_until(lambda: "state: running \u2192 stopping" in _text(browser, "#events"), 30, "the estop event")
     assert _state(admin, other["id"])["state"] == "created"

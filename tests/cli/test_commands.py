@@ -399,6 +399,29 @@ def test_events_are_followed_until_count(steady: Steady, api: ApiServer) -> None
     assert event["data"]["previous"] == "created"
 
 
+def test_events_of_a_run_that_is_over_end_at_once_saying_so(steady: Steady, api: ApiServer) -> None:
+    """Issue 16: `steady events` on a finished run printed nothing and never returned. Now it says the
+    run is over at once; a run followed while it ends stops with its last state event."""
+    run_id = api.create_run(name="cli-events-over")["id"]
+    with api.client() as http:
+        http.post(f"/api/v1/runs/{run_id}/start").raise_for_status()
+
+    def stop_soon() -> None:
+        time.sleep(1.0)
+        with api.client() as http:
+            http.post(f"/api/v1/runs/{run_id}/estop", json={"reason": "test"})
+
+    threading.Thread(target=stop_soon, daemon=True).start()
+    started = time.monotonic()
+    followed = steady("events", run_id, "--json")  # no --count: it ends when the run does
+    assert followed.code == EXIT_OK, followed.err
+    states = [json.loads(line)["data"]["state"] for line in followed.out.splitlines() if '"state"' in line]
+    assert states[-1] in ("finished", "failed") and time.monotonic() - started < 60, followed.out
+    over = steady("events", run_id)
+    assert over.code == EXIT_OK and over.out == ""
+    assert f"run {run_id} is {states[-1]} (emergency stop): it sends no more events" in over.err
+
+
 def test_console_script_reads_url_and_token_from_the_environment(api: ApiServer) -> None:
     run_id = api.create_run(name="cli-env")["id"]
     script = Path(sys.executable).with_name("steady")

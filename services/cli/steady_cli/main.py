@@ -366,8 +366,21 @@ def cmd_episodes(api: ApiClient, args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+OVER = ("finished", "failed")
+"""Run states after which a run sends no more events."""
+
+
 def cmd_events(api: ApiClient, args: argparse.Namespace) -> int:
-    """Print the run's server-sent events as they arrive (Ctrl-C ends)."""
+    """Print the run's server-sent events as they arrive, until the run is over (or Ctrl-C). A run
+    that is over already sends none: said at once, not waited for."""
+    run = api.get(_run_path(args.run))
+    if run.get("state") in OVER:
+        print(
+            f"run {args.run} is {run['state']}{' (emergency stop)' if run.get('estopped') else ''}: "
+            f"it sends no more events (`steady runs get {args.run}` shows how it ended)",
+            file=sys.stderr,
+        )
+        return EXIT_OK
     count = 0
     try:
         for event, data in api.events(_run_path(args.run, "events")):
@@ -375,6 +388,8 @@ def cmd_events(api: ApiClient, args: argparse.Namespace) -> int:
             print(json.dumps({"event": event, "data": data}) if args.json else f"{event}: {data}", flush=True)
             if args.count and count >= args.count:
                 break
+            if event == "state" and isinstance(data, dict) and data.get("state") in OVER:
+                break  # the run is over: no more events will come
     except KeyboardInterrupt:
         pass
     return EXIT_OK

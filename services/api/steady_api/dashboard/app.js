@@ -192,8 +192,13 @@
     return i ? `${n.toFixed(1)} ${units[i]}` : `${n} B`;
   }
 
-  function stateBadge(value) {
-    return el("span", { class: `state state-${value}`, dataset: { state: value || "" } }, show(value));
+  function stateBadge(run) {
+    // an e-stopped run says so, whatever state its learner ended in ("finished" alone read as a success)
+    const value = run.state;
+    const estopped = Boolean(run.estopped);
+    const text = estopped ? `${show(value)} (emergency stop)` : show(value);
+    const classes = `state state-${value}${estopped ? " state-estopped" : ""}`;
+    return el("span", { class: classes, dataset: { state: value || "", estopped: String(estopped) } }, text);
   }
 
   // -- errors and connection state -----------------------------------------------------------------
@@ -255,7 +260,7 @@
         "tr",
         { dataset: { runId: String(run.id), state: run.state || "" }, onclick: () => select(String(run.id)) },
         el("td", {}, el("div", {}, show(run.name)), el("div", { class: "muted mono" }, String(run.id))),
-        el("td", {}, stateBadge(run.state)),
+        el("td", {}, stateBadge(run)),
         el("td", {}, show(spec.env)),
         progressCell(run),
         el("td", { class: "num" }, show(run.episodes)),
@@ -277,7 +282,7 @@
     const spec = run.spec || {};
     $("run-title").textContent = show(run.name);
     $("run-id").textContent = String(run.id);
-    $("run-state").replaceWith(Object.assign(stateBadge(run.state), { id: "run-state" }));
+    $("run-state").replaceWith(Object.assign(stateBadge(run), { id: "run-state" }));
     const facts = [
       ["env", spec.env],
       ["algorithm", spec.algorithm],
