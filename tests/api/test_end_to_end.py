@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -214,6 +215,18 @@ def test_api_restart_and_emergency_stop(local_api: ApiServer, tmp_path: Path) ->
             )
             wait_until(lambda: run_state(admin, run_id)["workers_online"] == 1, 10, "the worker's liveliness")
 
+            # issue 16: /metrics has the training figures a Prometheus user expects, per active run
+            def figure(name: str) -> float | None:
+                found = re.search(
+                    rf'^steady_run_{name}{{run="{run_id}"}} (\S+)$', admin.get("/metrics").text, re.M
+                )
+                return float(found[1]) if found else None
+
+            wait_until(lambda: (figure("last_return") or 0) < 0, 30, "an episode return in /metrics")
+            assert (figure("timesteps") or 0) > 50 and (figure("transitions") or 0) > 50
+            assert figure("workers_online") == 1 and figure("lost_batches") == 0
+            assert figure("gradient_steps") is not None and figure("critic_loss_explosions") == 0
+
             # pause reaches the actor: it holds its safe action and the run's step count stands still
             admin.post(f"/api/v1/runs/{run_id}/pause").raise_for_status()
             time.sleep(1.5)
@@ -247,7 +260,13 @@ def test_api_restart_and_emergency_stop(local_api: ApiServer, tmp_path: Path) ->
                 )
                 return sorted((str(a), int(s), int(e), int(t)) for a, s, e, t in rows)
 
-            wait_until(lambda: table() == recorded, 20, "the api's episodes to equal the learner's record")
+            try:
+                wait_until(lambda: table() == recorded, 20, "the api's episodes to equal the learner's record")
+            except AssertionError:
+                raise AssertionError(
+                    f"api only: {sorted(set(table()) - set(recorded))}, learner only: "
+                    f"{sorted(set(recorded) - set(table()))}"
+                ) from None
         finally:
             actor.kill()
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import importlib
 import logging
-import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -26,7 +25,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from steady_api import lifecycle, migrate, models
 from steady_api.bridge import ZenohBridge
-from steady_api.catchup import start_catch_up
+from steady_api.catchup import CatchUp
 from steady_api.db import make_engine, make_sessionmaker
 from steady_api.deps import Services
 from steady_api.events import EventHub
@@ -39,7 +38,7 @@ from steady_api.settings import ApiSettings
 from steady_api.spec import StoredSpecError
 from steady_api.streams import StreamSlots
 from steady_api.supervisor import Supervisor
-from steady_api.telemetry import RequestMetrics, Telemetry
+from steady_api.telemetry import RUN_COUNTER_FIGURES, RequestMetrics, Telemetry
 
 log = logging.getLogger(__name__)
 
@@ -79,6 +78,42 @@ def _state_reader(app: FastAPI) -> Any:
         counts = dict.fromkeys(lifecycle.STATES, 0)
         counts.update({state: int(n) for state, n in rows})
         return counts, int(online or 0)
+
+    return read
+
+
+def _training_reader(app: FastAPI) -> Any:
+    def read() -> list[dict[str, Any]]:
+        services: Services | None = getattr(app.state, "services", None)
+        if services is None:
+            return []
+        with services.sessions() as db:
+            runs = db.scalars(select(models.Run).where(models.Run.state.in_(lifecycle.ACTIVE))).all()
+            workers = db.scalars(
+                select(models.Worker).where(
+                    models.Worker.run_id.in_([r.id for r in runs]), models.Worker.role != "eval"
+                )
+            ).all()
+        figures = []
+        for run in runs:
+            own = [w for w in workers if w.run_id == run.id]
+            returns = [w.last_return for w in own if w.last_return is not None]
+            costs = [w.continuity_cost for w in own if w.continuity_cost is not None]
+            counters = run.counters or {}
+            figures.append(
+                {
+                    "run_id": run.id,
+                    "timesteps": run.num_timesteps,
+                    "gradient_steps": run.n_updates,
+                    "weights_version": run.weights_version,
+                    "episodes": run.episodes,
+                    "workers_online": sum(1 for w in own if w.online),
+                    "last_return": sum(returns) / len(returns) if returns else None,
+                    "continuity_cost": sum(costs) / len(costs) if costs else None,
+                    **{name: counters.get(counter, 0) for name, counter in RUN_COUNTER_FIGURES.items()},
+                }
+            )
+        return figures
 
     return read
 
@@ -123,8 +158,9 @@ def create_app(settings: ApiSettings) -> FastAPI:
                 bridge.watch(run_id)
             if active:
                 log.info("watching %d active run(s) again: %s", len(active), ", ".join(active))
-                # after the watches: a report both received live and read back is stored once
-                start_catch_up(sessions, bridge.inbox, list(active), time.time())
+            # after the watches: a report both received live and read back is stored once
+            services.catch_up = CatchUp(sessions, bridge.inbox)
+            services.catch_up.start()
         services.supervisor = Supervisor(settings, sessions, services.executor, bridge, services.hub)
         services.supervisor.start()
         app.state.services = services
@@ -133,6 +169,8 @@ def create_app(settings: ApiSettings) -> FastAPI:
         finally:
             app.state.services = None
             services.supervisor.stop()
+            if services.catch_up is not None:
+                services.catch_up.stop()
             if services.recorder is not None:
                 services.recorder.stop()
             if bridge is not None:
@@ -150,6 +188,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
     app.state.services = None
     app.state.settings = settings
     telemetry.add_state_collector(_state_reader(app))
+    telemetry.add_training_collector(_training_reader(app))
 
     @app.exception_handler(lifecycle.IllegalTransition)
     async def _conflict(request: Request, error: lifecycle.IllegalTransition) -> JSONResponse:

@@ -2,13 +2,16 @@
 
 The api records episodes as they arrive over Zenoh; while it is down nobody stores them for it, but
 the learner writes every report it accepts to the run folder's `episodes.csv`
-(`steady_shared.episode_csv`). When the api starts it reads that file for every active run whose
-file holds more rows than the database and queues the reports into the recorder, after the run's
-live subscription is declared: a report both received live and read back is stored once (the
-recorder looks each one up, `Recorder._recorded_before`), and the table ends equal to the learner's
-record. A caught-up report's `run_step` is the run's step count when the learner recorded it (every
-training actor's latest `steps_total` in the file's order, as the api would have counted on arrival),
-its `received_at` the time the api read it back.
+(`steady_shared.episode_csv`). From its start, every `EVERY_S`, the api looks at each active run
+whose file holds more rows than its table (and more than the api read last time) and queues the
+reports into the recorder, after the run's live subscription is declared: a report both received
+live and read back is stored once (the recorder looks each one up, `Recorder._recorded_before`), and
+the table ends equal to the learner's record. Repeating matters: the learner may write a report the
+api missed a little after the api read the file (its main thread writes them between training
+chunks), and a report dropped by a full recorder queue is caught up the same way. A caught-up
+report's `run_step` is the run's step count when the learner recorded it (every training actor's
+latest `steps_total` in the file's order, as the api would have counted on arrival), its
+`received_at` the time the api read it back.
 """
 
 from __future__ import annotations
@@ -16,9 +19,11 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 from pathlib import Path
 
 from sqlalchemy import func, select
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 from steady_shared.episode_csv import read_reports
 from steady_shared.protocol.codec import encode
@@ -26,10 +31,13 @@ from steady_shared.protocol.keys import Keys
 
 from steady_api import models
 from steady_api.bridge import Inbound
+from steady_api.lifecycle import ACTIVE
 
 log = logging.getLogger(__name__)
 
 EPISODES_FILE = "episodes.csv"
+EVERY_S = 5.0
+"""How often the active runs' files are looked at."""
 PUT_TIMEOUT_S = 60.0
 """How long one caught-up report may wait for room in the recorder's queue."""
 
@@ -70,62 +78,76 @@ def _rows(path: Path) -> int:
         return 0
 
 
-def runs_behind(db: Session, run_ids: list[str]) -> list[tuple[str, Path, set[str]]]:
-    """(run, folder, evaluation actors) of the runs whose episodes.csv has more rows than the table."""
+def runs_behind(
+    db: Session, run_ids: list[str], read: dict[str, int] | None = None
+) -> list[tuple[str, Path, set[str], int]]:
+    """(run, folder, evaluation actors, rows) of the runs whose episodes.csv has more rows than the
+    table, and than `read` says were queued before."""
     behind = []
     for run_id in run_ids:
         run = db.get(models.Run, run_id)
         if run is None or not run.run_dir:
             continue
         folder = Path(run.run_dir)
-        stored = db.scalar(
-            select(func.count()).select_from(models.Episode).where(models.Episode.run_id == run_id)
-        )
-        if _rows(folder / EPISODES_FILE) > (stored or 0):
+        count = select(func.count()).select_from(models.Episode).where(models.Episode.run_id == run_id)
+        stored = db.scalar(count) or 0
+        rows = _rows(folder / EPISODES_FILE)
+        if rows > stored and rows > (read or {}).get(run_id, 0):
+            of_run = models.Worker.run_id == run_id
             evaluators = set(
-                db.scalars(
-                    select(models.Worker.actor_id).where(
-                        models.Worker.run_id == run_id, models.Worker.role == "eval"
-                    )
-                )
+                db.scalars(select(models.Worker.actor_id).where(of_run, models.Worker.role == "eval"))
             )
-            behind.append((run_id, folder, evaluators))
+            behind.append((run_id, folder, evaluators, rows))
     return behind
 
 
-def catch_up(
-    sessions: sessionmaker[Session], inbox: queue.Queue[Inbound], run_ids: list[str], now: float
-) -> dict[str, int]:
-    """Queue the recorded reports of the runs that are behind; returns the reports queued per run."""
-    with sessions() as db:
-        behind = runs_behind(db, run_ids)
-    queued: dict[str, int] = {}
-    for run_id, folder, evaluators in behind:
-        items, unreadable = backlog(run_id, folder, evaluators, now)
-        for item in items:
-            inbox.put(item, timeout=PUT_TIMEOUT_S)
-        queued[run_id] = len(items)
-        log.info(
-            "run %s: catching up %d episode report(s) from %s (those recorded already are skipped)%s",
-            run_id,
-            len(items),
-            folder / EPISODES_FILE,
-            f"; {unreadable} row(s) could not be rebuilt (an older learner's file)" if unreadable else "",
-        )
-    return queued
+class CatchUp:
+    """The catch-up thread: every `EVERY_S`, the active runs that are behind (see the module docstring)."""
 
+    def __init__(self, sessions: sessionmaker[Session], inbox: queue.Queue[Inbound]) -> None:
+        self.sessions = sessions
+        self.inbox = inbox
+        self.read: dict[str, int] = {}
+        """Rows of each run's file queued so far (a file read is not read again until it grows)."""
+        self.queued = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="episode-catch-up", daemon=True)
 
-def start_catch_up(
-    sessions: sessionmaker[Session], inbox: queue.Queue[Inbound], run_ids: list[str], now: float
-) -> threading.Thread:
-    """`catch_up` on a thread of its own (a long file must not hold up the api's start)."""
+    def start(self) -> None:
+        self._thread.start()
 
-    def work() -> None:
-        try:
-            catch_up(sessions, inbox, run_ids, now)
-        except (OSError, queue.Full) as error:
-            log.error("catching up episode reports stopped: %s", error)
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10)
 
-    thread = threading.Thread(target=work, name="episode-catch-up", daemon=True)
-    thread.start()
-    return thread
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.once()
+            except (OSError, queue.Full, SQLAlchemyError) as error:
+                log.error("catching up episode reports failed (tried again in %.0f s): %s", EVERY_S, error)
+            self._stop.wait(EVERY_S)
+
+    def once(self) -> dict[str, int]:
+        """One pass; returns the reports queued per run."""
+        with self.sessions() as db:
+            active = list(db.scalars(select(models.Run.id).where(models.Run.state.in_(ACTIVE))))
+            behind = runs_behind(db, active, self.read)
+        queued: dict[str, int] = {}
+        for run_id, folder, evaluators, rows in behind:
+            items, unreadable = backlog(run_id, folder, evaluators, time.time())
+            for item in items:
+                if self._stop.is_set():
+                    return queued
+                self.inbox.put(item, timeout=PUT_TIMEOUT_S)
+            self.read[run_id] = rows
+            queued[run_id] = len(items)
+            self.queued += len(items)
+            log.info(
+                "run %s: caught up %d episode report(s) from %s (those recorded already are skipped)%s",
+                run_id,
+                len(items),
+                folder / EPISODES_FILE,
+                f"; {unreadable} row(s) could not be rebuilt (an older learner's file)" if unreadable else "",
+            )
+        return queued

@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from steady_api import models
 from steady_api.auth import Principal, authenticate, require, require_run_access, unauthorized
 from steady_api.bridge import ZenohBridge
+from steady_api.catchup import CatchUp
 from steady_api.events import EventHub
 from steady_api.executor import ExternalExecutor, LocalExecutor
 from steady_api.noise import NoiseReplay
@@ -46,6 +47,7 @@ class Services:
     database), so that a slow write never holds up the next emergency stop's publish."""
     bridge: ZenohBridge | None = None
     recorder: Recorder | None = None
+    catch_up: CatchUp | None = None
     supervisor: Supervisor | None = None
     noise: NoiseReplay | None = None
 

@@ -1,7 +1,10 @@
 """Prometheus metrics of the api process (`GET /metrics`), on a registry owned by one app.
 
 Request counts and latencies per route template, what the Zenoh bridge received, recorded and
-dropped, and, collected at scrape time from the database, runs per state and workers online.
+dropped, and, collected at scrape time from the database, runs per state and workers online, and
+each active run's training figures (`steady_run_*`, labelled by run: steps, gradient steps, weights
+version, episodes, the workers' latest mean return and continuity cost, transitions lost and refused,
+health counters). Finished runs drop out, so the series stay as many as the runs in progress.
 """
 
 from __future__ import annotations
@@ -69,6 +72,28 @@ class Telemetry:
         """Expose `read()` -> ({state: runs}, workers online) as gauges at each scrape."""
         self.registry.register(_StateCollector(read))
 
+    def add_training_collector(self, read: Callable[[], list[RunFigures]]) -> None:
+        """Expose `read()` -> each active run's figures as `steady_run_*` gauges at each scrape."""
+        self.registry.register(_TrainingCollector(read))
+
+
+RunFigures = dict[str, Any]
+"""One run's figures at a scrape: "run_id" and each `TRAINING_FIGURES` name (None: not known yet)."""
+TRAINING_FIGURES = {
+    "timesteps": "Environment steps the learner has counted (num_timesteps).",
+    "gradient_steps": "Gradient steps the learner has taken (n_updates).",
+    "weights_version": "Newest weights version published.",
+    "episodes": "Episodes the learner has counted.",
+    "workers_online": "Workers of the run whose liveliness token is up.",
+    "last_return": "Mean over the run's training workers of their latest episode return.",
+    "continuity_cost": "Mean over the run's training workers of their latest episode's continuity cost.",
+    "transitions": "Transitions the learner stored (transport/transitions).",
+    "lost_batches": "Batches the learner counts as lost (transport/lost).",
+    "rejected": "Messages the learner refused (transport/rejected).",
+    "rejected_transitions": "Transitions in refused batches (transport/rejected_transitions).",
+    "critic_loss_explosions": "Training chunks whose critic loss exploded (health/critic_loss_explosions).",
+}
+
 
 class _StateCollector(Collector):
     def __init__(self, read: Callable[[], tuple[dict[str, int], int]]) -> None:
@@ -86,6 +111,34 @@ class _StateCollector(Collector):
         yield GaugeMetricFamily(
             "steady_api_workers_online", "Workers whose liveliness token is up.", value=online
         )
+
+
+RUN_COUNTER_FIGURES = {
+    "transitions": "transport/transitions",
+    "lost_batches": "transport/lost",
+    "rejected": "transport/rejected",
+    "rejected_transitions": "transport/rejected_transitions",
+    "critic_loss_explosions": "health/critic_loss_explosions",
+}
+"""steady_run_* figures read from the learner's counters (the run's latest status)."""
+
+
+class _TrainingCollector(Collector):
+    def __init__(self, read: Callable[[], list[RunFigures]]) -> None:
+        self._read = read
+
+    def collect(self) -> Iterable[GaugeMetricFamily]:
+        try:
+            runs = self._read()
+        except Exception:  # a scrape must not fail because the database is busy
+            return
+        for name, help_text in TRAINING_FIGURES.items():
+            family = GaugeMetricFamily(f"steady_run_{name}", help_text, labels=["run"])
+            for run in runs:
+                value = run.get(name)
+                if value is not None:
+                    family.add_metric([run["run_id"]], float(value))
+            yield family
 
 
 class RequestMetrics:
