@@ -46,6 +46,8 @@ ROUTES: list[tuple[str, str, str, object, set[str]]] = [
     ("data", "GET", "/api/v1/runs/{run}/episodes", None, STAFF),
     ("checkpoints", "GET", "/api/v1/runs/{run}/checkpoints", None, STAFF),
     ("checkpoints", "GET", "/api/v1/runs/{run}/checkpoints/model.zip", None, STAFF),
+    ("checkpoints", "GET", "/api/v1/runs/{run}/policy", None, STAFF),
+    ("checkpoints", "GET", "/api/v1/runs/{run}/policy/versions", None, STAFF),
     ("events", "GET", "/api/v1/runs/{run}/events", None, STAFF),
     ("events", "GET", "/api/v1/events", None, STAFF),
 ]

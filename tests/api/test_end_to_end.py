@@ -23,7 +23,16 @@ import pytest
 from steady_actor.register import RegistrationError, assignment_args
 from steady_shared.episode_csv import read_reports
 
-from .conftest import BACKENDS, TINY_HYPERPARAMS, ApiServer, make_token, new_database, start_api, wait_until
+from .conftest import (
+    ADMIN_TOKEN,
+    BACKENDS,
+    TINY_HYPERPARAMS,
+    ApiServer,
+    make_token,
+    new_database,
+    start_api,
+    wait_until,
+)
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -188,6 +197,13 @@ def test_train_over_rest_and_download_the_checkpoint(local_api: ApiServer, tmp_p
         action, _ = model.predict(np.zeros(3, np.float32), deterministic=True)
         assert action.shape == (1,)
 
+        # issue 16: the trained policy as one file, run on the robot with numpy alone (no learner,
+        # no network, no torch), and as ONNX; both act as the final checkpoint's SB3 model does
+        assert admin.get(f"/api/v1/runs/{run_id}/policy/versions").json()[-1] == summary_weights(
+            local_api, run_id
+        )
+        _export_and_deploy(local_api, run_id, model, tmp_path)
+
 
 @pytest.mark.process
 def test_api_restart_and_emergency_stop(local_api: ApiServer, tmp_path: Path) -> None:
@@ -261,7 +277,9 @@ def test_api_restart_and_emergency_stop(local_api: ApiServer, tmp_path: Path) ->
                 return sorted((str(a), int(s), int(e), int(t)) for a, s, e, t in rows)
 
             try:
-                wait_until(lambda: table() == recorded, 20, "the api's episodes to equal the learner's record")
+                wait_until(
+                    lambda: table() == recorded, 20, "the api's episodes to equal the learner's record"
+                )
             except AssertionError:
                 raise AssertionError(
                     f"api only: {sorted(set(table()) - set(recorded))}, learner only: "
@@ -269,6 +287,53 @@ def test_api_restart_and_emergency_stop(local_api: ApiServer, tmp_path: Path) ->
                 ) from None
         finally:
             actor.kill()
+
+
+def summary_weights(api: ApiServer, run_id: str) -> int:
+    """The weights version the run ended with (its learner's summary.json)."""
+    return int(json.loads((api.runs_dir / run_id / "summary.json").read_text())["weights_version"])
+
+
+def _export_and_deploy(api: ApiServer, run_id: str, model: Any, tmp_path: Path) -> None:
+    from steady_cli.main import main as steady
+
+    connection = ["--api-url", api.url, "--token", ADMIN_TOKEN]
+    numpy_file, onnx_file = tmp_path / "policy.steady", tmp_path / "policy.onnx"
+    assert steady([*connection, "export", run_id, "--format", "numpy", "-o", str(numpy_file)]) == 0
+    assert steady([*connection, "export", run_id, "--format", "onnx", "-o", str(onnx_file)]) == 0
+    summary_file = tmp_path / "deployed.json"
+    deployed = subprocess.run(
+        [
+            sys.executable, "-m", "steady_actor.main", "--policy", str(numpy_file), "--deterministic",
+            "--env", "Pendulum-v1", "--max-episodes", "2", "--summary-file", str(summary_file),
+        ],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert deployed.returncode == 0, deployed.stderr[-2000:]
+    summary = json.loads(summary_file.read_text())
+    assert [e["length"] for e in summary["episodes"]] == [200, 200] and summary["heavy_modules_loaded"] == []
+    assert "episode 2: return" in deployed.stdout
+    import onnxruntime
+    from steady_actor.control.weights import build_policy
+    from steady_shared.policy_file import PolicyFile
+
+    policy_file = PolicyFile.read(numpy_file)
+    ready = build_policy(
+        policy_file.weights, "sac", np.array([-2.0]), np.array([2.0]), obs_dim=3, action_dim=1
+    )
+    obs = np.random.default_rng(5).uniform([-1, -1, -8], [1, 1, 8], size=(32, 3)).astype(np.float32)
+    expected, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(ready.policy.deterministic_action(obs), expected, rtol=0, atol=1e-5)
+    session = onnxruntime.InferenceSession(str(onnx_file), providers=["CPUExecutionProvider"])
+    np.testing.assert_allclose(session.run(["action"], {"obs": obs})[0], expected, rtol=0, atol=1e-5)
+    wrong_env = subprocess.run(
+        [
+            sys.executable, "-m", "steady_actor.main", "--policy", str(numpy_file), "--deterministic",
+            "--env", "MountainCarContinuous-v0",
+        ],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert wrong_env.returncode == 2 and "is not the policy's" in wrong_env.stderr
 
 
 def _learner_record(run_dir: Path, run_id: str) -> list[tuple[str, int, int, int]]:

@@ -45,7 +45,11 @@ HEAVY_MODULES = {"torch", "stable_baselines3", "fastapi", "sqlalchemy"}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="steady-actor", description="Run one Steady actor.")
+    parser = argparse.ArgumentParser(
+        prog="steady-actor",
+        description="Run one Steady actor. (`steady-actor --policy FILE --deterministic --env ENV` runs a "
+        "trained policy with no learner: see steady-actor --policy FILE --help.)",
+    )
     parser.add_argument("--run-id", required=True, help="The run to join.")
     parser.add_argument("--actor-id", required=True, help="This actor's name, unique in the run.")
     parser.add_argument("--env", required=True, help="A gymnasium id, or module:factory for your own robot.")
@@ -255,8 +259,13 @@ def check_link_args(args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if any(a == "--policy" or a.startswith("--policy=") for a in argv):  # a trained policy, no learner
+        from steady_actor import deploy
+
+        return deploy.main(argv)
     parser = build_parser()
-    args = parser.parse_args(registration_argv(sys.argv[1:] if argv is None else argv))
+    args = parser.parse_args(registration_argv(argv))
     logging.basicConfig(
         level=logging.INFO, format=f"%(asctime)s actor {args.actor_id} %(levelname)s %(message)s"
     )

@@ -12,12 +12,14 @@ import argparse
 import json
 import os
 import sys
+import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
 from steady_shared.params.run import add_run_arguments, options_for, run_values
+from steady_shared.policy_file import SUFFIX, PolicyFile
 
 from steady_cli.client import DEFAULT_API_URL, ApiClient, ApiError, ApiUnreachable
 from steady_cli.download_bar import ProgressBar
@@ -286,6 +288,48 @@ def cmd_checkpoints_get(api: ApiClient, args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_export(api: ApiClient, args: argparse.Namespace) -> int:
+    """The run's deployable policy as one file: numpy (the .steady file `steady-actor --policy FILE
+    --deterministic` runs) or onnx (converted here: steady_cli.onnx_export, needs `onnx`)."""
+    query = "" if args.version is None else f"?version={args.version}"
+    suffix = ".steady" if args.format == "numpy" else ".onnx"
+    version = args.version if args.version is not None else "latest"
+    dest: Path = args.output or Path(f"{args.run}-v{version}{suffix}")
+    if args.format == "onnx":
+        try:
+            from steady_cli.onnx_export import to_onnx
+        except ImportError:
+            print("steady: error: --format onnx needs the onnx package (pip install onnx)", file=sys.stderr)
+            return EXIT_USAGE
+    with tempfile.TemporaryDirectory() as scratch:
+        downloaded = Path(scratch) / f"policy{SUFFIX}"
+        api.download(_run_path(args.run, "policy") + query, downloaded)
+        policy = PolicyFile.read(downloaded)
+        data = downloaded.read_bytes() if args.format == "numpy" else to_onnx(policy)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    dest.write_bytes(data)
+    weights = policy.weights
+    facts = {
+        "path": str(dest),
+        "format": args.format,
+        "algorithm": policy.algorithm,
+        "weights_version": weights.version,
+        "num_timesteps": weights.num_timesteps,
+        "observation_dim": policy.observation_space.shape[0],
+        "action_dim": policy.action_space.shape[0],
+        "size": len(data),
+    }
+    _out(
+        args,
+        facts,
+        lambda: (
+            f"saved the {policy.algorithm} policy of weights version {weights.version} "
+            f"({weights.num_timesteps} steps trained) as {args.format} to {dest} ({show_bytes(len(data))})"
+        ),
+    )
+    return EXIT_OK
+
+
 def _summary(name: str, points: list[list[float]]) -> dict[str, Any]:
     values = [p[1] for p in points if len(p) >= 2 and isinstance(p[1], int | float)]
     last = points[-1] if points else [None, None]
@@ -487,6 +531,19 @@ def build_parser() -> argparse.ArgumentParser:
     get.add_argument("name", nargs="?")
     get.add_argument("-o", "--output", type=Path, help="file or folder to write (default: RUN-NAME)")
     get.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+    export = leaf(commands, "export", cmd_export, "write a run's trained policy as one deployable file")
+    export.add_argument("run")
+    export.add_argument("--version", type=int, default=None, help="weights version (default: the newest)")
+    export.add_argument(
+        "--format",
+        choices=("numpy", "onnx"),
+        default="numpy",
+        help="numpy: for steady-actor --policy (no torch); onnx: for ONNX Runtime in any language",
+    )
+    export.add_argument(
+        "-o", "--output", type=Path, help="file to write (default: RUN-vVERSION.steady/.onnx)"
+    )
 
     metrics = leaf(commands, "metrics", cmd_metrics, "summarise (or print) a run's metric series")
     metrics.add_argument("run")

@@ -23,6 +23,8 @@ BUFFER = "replay_buffer.pkl"
 STATE = "state.json"
 PUBLISHED = "published_version"
 WAL = "wal"
+POLICIES = "policies"
+"""Deployable policies (steady_shared.policy_file), one per version written at a checkpoint."""
 """Folder of the write-ahead log segments, inside the checkpoint folder."""
 
 

@@ -28,6 +28,8 @@ import torch
 import zenoh
 from stable_baselines3.common.base_class import BaseAlgorithm
 from steady_shared.exploration.strategies import Exploration
+from steady_shared.policy_file import SUFFIX as POLICY_SUFFIX
+from steady_shared.policy_file import PolicyFile
 from steady_shared.protocol.codec import INT64_MAX, ProtocolError, decode, encode
 from steady_shared.protocol.freshness import CommandFreshness, CommandIssuer
 from steady_shared.protocol.keys import Keys
@@ -38,6 +40,7 @@ from steady_shared.protocol.messages import (
     EpisodeReport,
     HelloReply,
     LearnerStatus,
+    PolicyWeights,
 )
 from steady_shared.zenoh.session import close_session, open_session
 
@@ -502,6 +505,20 @@ class Learner:
         checkpoint.record_published(self.settings.checkpoint_dir, self.state.weights_version)
         self.algorithm.on_published(self.state.weights_version, time.monotonic())
 
+    def _save_policy(self, directory: Path) -> None:
+        """The deployable policy of the weights last published (steady_shared.policy_file): what
+        `steady export` and `steady-actor --policy` use, one file per published version kept."""
+        latest = self._publisher.latest if self._publisher is not None else None
+        obs_space, act_space = self.ingest.observation_space, self.ingest.action_space
+        if latest is None or obs_space is None or act_space is None:
+            return
+        weights = decode(latest, expect=PolicyWeights)
+        path = directory / checkpoint.POLICIES / f"v{weights.version}{POLICY_SUFFIX}"
+        try:
+            PolicyFile(self.algorithm.name, obs_space, act_space, weights).write(path)
+        except OSError as error:
+            log.error("the deployable policy %s was not written: %s", path, error)
+
     def _checkpoint_due(self) -> bool:
         return self.state.num_timesteps - self._last_checkpoint_steps >= self.settings.checkpoint_every_steps
 
@@ -517,6 +534,7 @@ class Learner:
         self.state.wal_counted = snapshot.position
         self.state.wal_drained = settled
         checkpoint.save_state(directory, self.state)
+        self._save_policy(directory)
         if self._wal is not None:
             self._wal.delete_before(settled)
         self._last_checkpoint_steps = self.state.num_timesteps

@@ -27,7 +27,7 @@ CHUNK = 1 << 20
 """Bytes per read while streaming a checkpoint."""
 
 
-def _inside(path: Path, root: Path) -> bool:
+def inside(path: Path, root: Path) -> bool:
     """`path` is a regular file with one link (a hard link can name a file anywhere on the volume),
     not a symbolic link, and really lies under `root` (resolved)."""
     try:
@@ -37,7 +37,7 @@ def _inside(path: Path, root: Path) -> bool:
         return False
 
 
-def _opened(path: Path) -> tuple[BinaryIO, int] | None:
+def opened(path: Path) -> tuple[BinaryIO, int] | None:
     """The file opened without following a link at its last component, and its size, if what was
     opened is still a regular file with one link (checked on the open descriptor, so a file swapped
     after the listing's check is not served); None otherwise."""
@@ -52,7 +52,7 @@ def _opened(path: Path) -> tuple[BinaryIO, int] | None:
     return os.fdopen(fd, "rb"), info.st_size
 
 
-def _chunks(handle: BinaryIO) -> Iterator[bytes]:
+def chunks(handle: BinaryIO) -> Iterator[bytes]:
     with handle:
         while chunk := handle.read(CHUNK):
             yield chunk
@@ -71,7 +71,7 @@ def _checkpoints(run_dir: Path) -> dict[str, Path]:
         for p in found
         if not p.name.startswith(".")
         and (NAME.match(p.name) or p.name == VECNORMALIZE_FILE)
-        and _inside(p, root)
+        and inside(p, root)
     }
 
 
@@ -124,13 +124,13 @@ def download_checkpoint(run_id: RunId, name: str, db: DbDep, principal: StaffDep
     run folder: a symbolic link, a hard link or a path leaving the run folder is a 404."""
     run = readable_run(principal, db, run_id, robot_allowed=False)
     path = _checkpoints(Path(run.run_dir)).get(name)
-    opened = _opened(path) if path is not None and _inside(path, Path(run.run_dir).resolve()) else None
-    if opened is None:
+    served = opened(path) if path is not None and inside(path, Path(run.run_dir).resolve()) else None
+    if served is None:
         raise HTTPException(404, detail=f"run {run_id} has no checkpoint {name!r}")
-    handle, size = opened
+    handle, size = served
     media = "application/octet-stream" if name == VECNORMALIZE_FILE else "application/zip"
     headers = {
         "content-length": str(size),
         "content-disposition": f'attachment; filename="{run_id}-{name}"',
     }
-    return StreamingResponse(_chunks(handle), media_type=media, headers=headers)
+    return StreamingResponse(chunks(handle), media_type=media, headers=headers)
