@@ -317,3 +317,24 @@ def test_a_ppo_runs_rollouts_and_last_update(api: ApiServer, admin: httpx.Client
     wait_until(lambda: _text(browser, "#run-title") == "dashboard-sac", 30, "the SAC run's panel")
     wait_until(lambda: "rollouts" not in _text(browser, "#workers-table thead"), 30, "no rollout columns")
     assert not browser.find_element("css selector", "#update-facts").is_displayed()
+
+
+def test_the_api_docs_load_nothing_from_a_cdn(api: ApiServer) -> None:
+    """Issue 16: /docs was a blank page offline (Swagger UI from a CDN). Its assets are the api's own."""
+    for page, asset in (("/docs", "swagger-ui-bundle.js"), ("/redoc", "redoc.standalone.js")):
+        html = httpx.get(api.url + page, timeout=10).text
+        assert f"/docs-assets/{asset}" in html and "cdn." not in html and "fonts.googleapis" not in html, page
+        served = httpx.get(f"{api.url}/docs-assets/{asset}", timeout=10)
+        assert served.status_code == 200 and len(served.content) > 100_000, asset
+
+
+@needs_chromium
+def test_the_docs_page_renders_offline(api: ApiServer, browser: Any) -> None:
+    browser.get(f"{api.url}/docs")
+    title = _find(browser, ".swagger-ui .info .title", timeout_s=30, what="Swagger UI's title")
+    assert "Steady api" in title.text
+    _find(browser, ".swagger-ui .opblock", timeout_s=30, what="the operations")
+    origins = browser.execute_script(
+        "return performance.getEntriesByType('resource').map(e => new URL(e.name).origin)"
+    )
+    assert set(origins) <= {api.url}

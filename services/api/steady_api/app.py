@@ -28,6 +28,7 @@ from steady_api.bridge import ZenohBridge
 from steady_api.catchup import CatchUp
 from steady_api.db import make_engine, make_sessionmaker
 from steady_api.deps import Services
+from steady_api.docs_pages import add_docs_pages
 from steady_api.events import EventHub
 from steady_api.executor import make_executor
 from steady_api.limits import BodySizeLimit
@@ -184,7 +185,10 @@ def create_app(settings: ApiSettings) -> FastAPI:
         version="1.0.0",
         description=DESCRIPTION,
         lifespan=lifespan,
+        docs_url=None,  # served with local assets: add_docs_pages
+        redoc_url=None,
     )
+    add_docs_pages(app)
     app.state.services = None
     app.state.settings = settings
     telemetry.add_state_collector(_state_reader(app))
