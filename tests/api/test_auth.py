@@ -40,6 +40,7 @@ ROUTES: list[tuple[str, str, str, object, set[str]]] = [
     ("lifecycle", "POST", "/api/v1/runs/{run}/estop", None, STAFF),
     ("workers", "GET", "/api/v1/runs/{run}/workers", None, ROBOT),
     ("workers", "POST", "/api/v1/runs/{run}/workers/register", {}, ROBOT),
+    ("workers", "POST", "/api/v1/runs/{run}/workers/refusal", {"actor_id": "nobody", "reason": "r"}, ROBOT),
     ("workers", "POST", "/api/v1/runs/{run}/workers/0/reseed", {"seed": 5}, STAFF),
     ("workers", "GET", "/api/v1/runs/{run}/workers/0/noise", None, ROBOT),
     ("data", "GET", "/api/v1/runs/{run}/metrics", None, STAFF),

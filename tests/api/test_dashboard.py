@@ -15,7 +15,7 @@ from typing import Any
 import httpx
 import pytest
 
-from .conftest import ADMIN_TOKEN, ApiServer, make_run, wait_until
+from .conftest import ADMIN_TOKEN, ApiServer, make_run, make_token, wait_until
 
 CHROMIUM = shutil.which("chromium")
 CHROMEDRIVER = shutil.which("chromedriver")
@@ -317,6 +317,22 @@ def test_a_ppo_runs_rollouts_and_last_update(api: ApiServer, admin: httpx.Client
     wait_until(lambda: _text(browser, "#run-title") == "dashboard-sac", 30, "the SAC run's panel")
     wait_until(lambda: "rollouts" not in _text(browser, "#workers-table thead"), 30, "no rollout columns")
     assert not browser.find_element("css selector", "#update-facts").is_displayed()
+
+
+@needs_chromium
+def test_a_robots_refusal_shows_on_its_worker_row(api: ApiServer, admin: httpx.Client, browser: Any) -> None:
+    run = make_run(admin, name="dashboard-refusal", workers=2)
+    assert admin.post(f"/api/v1/runs/{run['id']}/start").status_code == 200
+    token = make_token(admin, "robot", run["id"], name="dash-robot")
+    with api.client(token) as robot:
+        assert robot.post(f"/api/v1/runs/{run['id']}/workers/register", json={}).status_code == 200
+        reason = "this robot refuses the assignment: env factory 'x:y' is not on this robot's allow-list"
+        body = {"actor_id": "worker-0", "reason": reason}
+        assert robot.post(f"/api/v1/runs/{run['id']}/workers/refusal", json=body).status_code == 200
+    _open_with_token(browser, api, ADMIN_TOKEN)
+    _click(browser, f'#runs-body tr[data-run-id="{run["id"]}"]')
+    row = '#workers-body tr[data-slot="0"]'
+    wait_until(lambda: "refused: this robot refuses" in _text(browser, row), 30, "the refusal on the row")
 
 
 def test_the_api_docs_load_nothing_from_a_cdn(api: ApiServer) -> None:

@@ -183,6 +183,21 @@ def test_the_api_refuses_the_same_runs_early(admin: httpx.Client) -> None:
     assert fine["state"] == "created"
 
 
+def test_an_env_no_robot_could_make_is_refused_at_create(admin: httpx.Client) -> None:
+    """Issue 16: a run whose env id no robot can make was accepted, then stayed running while every
+    robot exited 2. The api refuses a gymnasium id it does not know (naming the close ones), unless
+    the run names env_imports that could register it on the robot, or it is a PyBullet id (the
+    robot's [bullet] extra registers those)."""
+    before = admin.get("/api/v1/runs").json()["total"]
+    response = admin.post("/api/v1/runs", json={"name": "typo", "env": "Pendulum-v9"})
+    assert response.status_code == 422, response.text
+    [entry] = response.json()["detail"]
+    assert entry["loc"] == ["body", "env"] and "no gymnasium env 'Pendulum-v9' is registered" in entry["msg"]
+    assert "known: Pendulum-v1" in entry["msg"] and "env_imports" in entry["msg"]
+    assert admin.get("/api/v1/runs").json()["total"] == before
+    assert make_run(admin, name="bullet", env="HalfCheetahBulletEnv-v0")["state"] == "created"
+
+
 def test_a_normal_pendulum_run_still_starts(api: ApiServer, admin: httpx.Client, tmp_path: Path) -> None:
     run_id = make_run(admin, name="pendulum", workers=3, wrappers=["history"])["id"]
     token = make_token(admin, "robot", run_id, name="pendulum-robot")

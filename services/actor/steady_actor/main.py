@@ -9,6 +9,7 @@ import math
 import os
 import sys
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -189,12 +190,33 @@ def _token(known: argparse.Namespace) -> str | None:
     return os.environ.get("STEADY_TOKEN") or None
 
 
-def registration_argv(argv: list[str]) -> list[str]:
-    """`--api-url URL --run-id R` (token from STEADY_TOKEN, --token-file or --token; `--role eval` to
-    join as the run's evaluation actor): ask the api for this actor's assignment, check it against
-    this robot's allow-list, and return the steady-actor arguments it gives followed by the caller's
-    own (which therefore take precedence). A refused assignment, or a registration the api refuses
-    for good (RegistrationError.retry false), exits 2 with the reason; an api out of reach exits 1."""
+@dataclass(frozen=True)
+class ApiJoin:
+    """How this actor joins through the api (`--api-url`): where, with which token and CA."""
+
+    api_url: str
+    token: str
+    run_id: str
+    actor_id: str | None
+    role: str
+    ca_file: str | None
+    secured: bool
+    allow: argparse.Namespace
+
+    def report_refusal(self, actor_id: str, reason: str) -> None:
+        """Tell the api this robot refuses its assignment (best effort; see register.report_refusal)."""
+        from steady_actor.register import report_refusal, tls_context
+
+        try:
+            context = tls_context(self.api_url, self.ca_file, secured=self.secured)
+        except ValueError:
+            return
+        report_refusal(self.api_url, self.token, self.run_id, actor_id, reason, context)
+
+
+def api_join(argv: list[str]) -> tuple[ApiJoin | None, list[str]]:
+    """The registration flags of `argv` (None without --api-url) and the other arguments; SystemExit
+    when --api-url comes without a token or a run id."""
     pre = argparse.ArgumentParser(add_help=False)
     add_registration_arguments(pre)
     pre.add_argument("--run-id")
@@ -202,7 +224,7 @@ def registration_argv(argv: list[str]) -> list[str]:
     pre.add_argument("--role", choices=sorted(ROLES), default="train")
     known, rest = pre.parse_known_args(argv)
     if not known.api_url:
-        return argv
+        return None, argv
     security = argparse.ArgumentParser(add_help=False)
     security.add_argument("--zenoh-security", default=os.environ.get("STEADY_ZENOH_SECURITY") or None)
     folder = security.parse_known_args(rest)[0].zenoh_security
@@ -212,9 +234,26 @@ def registration_argv(argv: list[str]) -> list[str]:
     token = _token(known)
     if not token or not known.run_id:
         raise SystemExit("steady-actor: --api-url needs a token (STEADY_TOKEN, --token-file) and --run-id")
+    join = ApiJoin(
+        known.api_url, token, known.run_id, known.actor_id, known.role, ca_file, folder is not None, known
+    )
+    return join, rest
+
+
+def registration_argv(argv: list[str], joined: tuple[ApiJoin | None, list[str]] | None = None) -> list[str]:
+    """`--api-url URL --run-id R` (token from STEADY_TOKEN, --token-file or --token; `--role eval` to
+    join as the run's evaluation actor): ask the api for this actor's assignment, check it against
+    this robot's allow-list, and return the steady-actor arguments it gives followed by the caller's
+    own (which therefore take precedence). A refused assignment (also reported to the api), or a
+    registration the api refuses for good (RegistrationError.retry false), exits 2 with the reason;
+    an api out of reach exits 1. `joined`: `api_join(argv)`, when the caller has it already."""
+    join, rest = joined if joined is not None else api_join(argv)
+    if join is None:
+        return argv
     from steady_actor.allowlist import AllowList, AssignmentRefused
     from steady_actor.register import RegistrationError, assignment_args
 
+    known = join.allow
     try:
         allow = AllowList.gather(
             envs=known.allow_env,
@@ -223,25 +262,25 @@ def registration_argv(argv: list[str]) -> list[str]:
             file=known.allow_file,
         )
         assigned = assignment_args(
-            known.api_url,
-            token,
-            known.run_id,
-            actor_id=known.actor_id,
+            join.api_url,
+            join.token,
+            join.run_id,
+            actor_id=join.actor_id,
             allow=allow,
-            role=known.role,
-            ca_file=ca_file,
-            secured=folder is not None,
+            role=join.role,
+            ca_file=join.ca_file,
+            secured=join.secured,
         )
     except AssignmentRefused as error:
         print(f"steady-actor: this robot refuses the assignment: {error}", file=sys.stderr)
         raise SystemExit(2) from None
     except RegistrationError as error:
         if not error.retry:  # refused for good (token, run state, slots): exit 2, like a refusal here
-            print(f"steady-actor: registration with {known.api_url} refused: {error}", file=sys.stderr)
+            print(f"steady-actor: registration with {join.api_url} refused: {error}", file=sys.stderr)
             raise SystemExit(2) from None
-        raise SystemExit(f"steady-actor: registration with {known.api_url} failed: {error}") from None
+        raise SystemExit(f"steady-actor: registration with {join.api_url} failed: {error}") from None
     except (OSError, ValueError) as error:
-        raise SystemExit(f"steady-actor: registration with {known.api_url} failed: {error}") from None
+        raise SystemExit(f"steady-actor: registration with {join.api_url} failed: {error}") from None
     return [*assigned, *rest]
 
 
@@ -265,7 +304,9 @@ def main(argv: list[str] | None = None) -> int:
 
         return deploy.main(argv)
     parser = build_parser()
-    args = parser.parse_args(registration_argv(argv))
+    joined = api_join(argv)
+    join = joined[0]
+    args = parser.parse_args(registration_argv(argv, joined))
     logging.basicConfig(
         level=logging.INFO, format=f"%(asctime)s actor {args.actor_id} %(levelname)s %(message)s"
     )
@@ -297,6 +338,8 @@ def main(argv: list[str] | None = None) -> int:
         zenoh_settings = zenoh_settings_from_args(args)
         env = make_env(args.env, kwargs=env_kwargs, wrappers=args.wrapper, imports=args.env_import)
     except (ValueError, EnvSpecError) as error:
+        if join is not None:  # the api assigned what this robot cannot run: the run must hear why
+            join.report_refusal(args.actor_id, f"this robot cannot run its assignment: {error}")
         parser.error(str(error))
     stop = stop_event()
     try:

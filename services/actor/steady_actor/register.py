@@ -13,6 +13,7 @@ import json
 import os
 import re
 import ssl
+import sys
 import urllib.error
 import urllib.parse
 import urllib.request
@@ -20,7 +21,7 @@ from typing import Any
 
 from steady_shared.zenoh.session import PASSWORD_ENV, loopback_host
 
-from steady_actor.allowlist import AllowList, check_assignment
+from steady_actor.allowlist import AllowList, AssignmentRefused, check_assignment
 
 REGISTER_PATH = "/api/v1/runs/{run_id}/workers/register"
 ID_RE = re.compile(r"(?=.{1,64}$)[A-Za-z0-9_.-]*[A-Za-z0-9_-][A-Za-z0-9_.-]*")
@@ -182,9 +183,48 @@ def assignment_args(
     context = tls_context(api_url, ca_file, secured=secured)
     assignment = register(api_url, token, run_id, actor_id, role=role, context=context)
     argv = validate_argv(assignment.get("argv"), run_id, actor_id, role)
-    check_assignment(argv, allow if allow is not None else AllowList.gather())
+    try:
+        check_assignment(argv, allow if allow is not None else AllowList.gather())
+    except AssignmentRefused as error:
+        assigned = _flag_values(argv, "--actor-id")[0]
+        report_refusal(
+            api_url, token, run_id, assigned, f"this robot refuses the assignment: {error}", context
+        )
+        raise
     adopt_zenoh_password(assignment)
     return argv
+
+
+REFUSAL_PATH = "/api/v1/runs/{run_id}/workers/refusal"
+
+
+def report_refusal(
+    api_url: str,
+    token: str,
+    run_id: str,
+    actor_id: str,
+    reason: str,
+    context: ssl.SSLContext | None = None,
+    *,
+    timeout_s: float = 10.0,
+) -> bool:
+    """Tell the api this robot refuses its assignment, and why (`POST .../workers/refusal`): the
+    worker shows it, and a run every robot refused fails with the reason. Best effort: False (and a
+    line on stderr) when the api cannot be told; the robot exits 2 either way."""
+    body = json.dumps({"actor_id": actor_id, "reason": reason[:2000]}).encode()
+    request = urllib.request.Request(
+        api_url.rstrip("/") + REFUSAL_PATH.format(run_id=run_id),
+        data=body,
+        method="POST",
+        headers={"Authorization": f"Bearer {token}", "Content-Type": "application/json"},
+    )
+    try:
+        with urllib.request.urlopen(request, timeout=timeout_s, context=context) as response:
+            response.read(MAX_RESPONSE_BYTES)
+        return True
+    except (urllib.error.URLError, OSError) as error:
+        print(f"steady-actor: could not tell the api of this refusal: {error}", file=sys.stderr)
+        return False
 
 
 def adopt_zenoh_password(assignment: dict[str, Any]) -> None:

@@ -19,6 +19,7 @@ from typing import Any
 
 from fastapi.exceptions import RequestValidationError
 from steady_actor.allowlist import AssignmentRefused, check_env_kwargs, env_refusal
+from steady_actor.envs.build import implicit_imports
 from steady_actor.envs.errors import EnvSpecError
 from steady_actor.envs.wrappers import parse_wrapper_spec
 
@@ -48,6 +49,8 @@ def refusals(spec: RunSpec, settings: ApiSettings) -> list[dict[str, Any]]:
                 spec.env,
             )
         )
+    elif unknown := unregistered_env(spec.env, spec.env_imports):
+        errors.append(_error(("env",), unknown, spec.env))
     try:
         check_env_kwargs(json.dumps(spec.env_kwargs))
     except AssignmentRefused as error:
@@ -78,6 +81,25 @@ def refusals(spec: RunSpec, settings: ApiSettings) -> list[dict[str, Any]]:
                 )
             )
     return errors
+
+
+def unregistered_env(env: str, env_imports: list[str]) -> str | None:
+    """Why a robot could not make `env`, when the api can tell (issue 16: such a run was accepted and
+    stayed running while every robot exited 2): a gymnasium id that gymnasium does not know here, in
+    a run that names no `env_imports` that could register it on the robot. None when it is known, or
+    a factory, or registered by the run's imports (which the api does not import)."""
+    if ":" in env or env_imports or implicit_imports(env):
+        return None
+    from gymnasium.envs.registration import registry
+
+    if env in registry:
+        return None
+    near = sorted(name for name in registry if name.split("-v")[0] == env.split("-v")[0])
+    hint = f" (known: {', '.join(near[:5])})" if near else ""
+    return (
+        f"no gymnasium env {env!r} is registered{hint}: a robot could not make it. If a package on the "
+        "robot registers it, name that package in env_imports"
+    )
 
 
 def check_run_spec(spec: RunSpec, settings: ApiSettings) -> None:

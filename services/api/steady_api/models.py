@@ -142,6 +142,9 @@ class Worker(Base):
     episodes: Mapped[int] = mapped_column(Integer, default=0)
     continuity_cost: Mapped[float | None] = mapped_column(Float)
     last_return: Mapped[float | None] = mapped_column(Float)
+    refusal: Mapped[str | None] = mapped_column(Text)
+    """Why the robot refused its assignment (its report), until it registers again."""
+    refused_at: Mapped[datetime | None] = mapped_column()
 
 
 class Episode(Base):

@@ -162,6 +162,13 @@ class ActionRequest(_Request):
 
 
 # -- workers ---------------------------------------------------------------------------------
+class RefusalReport(_Request):
+    actor_id: ActorId
+    reason: str = Field(
+        min_length=1, max_length=2000, pattern=NO_NUL, description="What the robot refused, and why."
+    )
+
+
 class WorkerOut(BaseModel):
     slot: int
     actor_id: str
@@ -179,6 +186,11 @@ class WorkerOut(BaseModel):
     noise_seed: int
     noise_resamples: int
     reseeds: int
+    refusal: str | None = Field(
+        default=None,
+        description="Why the robot refused its assignment (its report), until it registers again.",
+    )
+    refused_at: datetime | None = None
     registered: bool
     registered_at: datetime
     weights_version: int | None = Field(

@@ -88,6 +88,11 @@ def _run_text(run: dict[str, Any]) -> str:
         ("started", show_time(run.get("started_at"))),
         ("finished", show_time(run.get("finished_at"))),
     ]
+    if run.get("estopped"):
+        pairs.append(("emergency stop", "yes"))
+    for key, label in (("stop_reason", "stop reason"), ("error", "error")):
+        if run.get(key):
+            pairs.append((label, show(run[key])))
     return format_fields(pairs + update_pairs(run))
 
 

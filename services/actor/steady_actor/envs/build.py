@@ -37,6 +37,12 @@ def load_object(path: str) -> Any:
         raise EnvSpecError(f"module {module_name!r} has no attribute {attribute!r}") from None
 
 
+def implicit_imports(spec: str) -> list[str]:
+    """Modules `make_env` imports for `spec` without being told: PyBullet's envs register with
+    gymnasium when `pybullet_envs_gymnasium` is imported (the actor's [bullet] extra)."""
+    return [BULLET_MODULE] if "Bullet" in spec and ":" not in spec else []
+
+
 def make_env(
     spec: str,
     *,
@@ -51,12 +57,12 @@ def make_env(
             importlib.import_module(module_name)
         except ImportError as error:
             raise EnvSpecError(f"cannot import {module_name!r}: {error}") from None
-    if "Bullet" in spec and ":" not in spec:
+    for module_name in implicit_imports(spec):
         try:
-            importlib.import_module(BULLET_MODULE)
+            importlib.import_module(module_name)
         except ImportError:
             raise EnvSpecError(
-                f"{spec} needs {BULLET_MODULE}: install the actor with its [bullet] extra"
+                f"{spec} needs {module_name}: install the actor with its [bullet] extra"
             ) from None
     env: gym.Env[Any, Any]
     if ":" in spec and spec.split(":", 1)[0] not in gym.registry:

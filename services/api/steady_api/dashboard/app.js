@@ -339,7 +339,9 @@
         { dataset: { slot: String(w.slot), actorId: String(w.actor_id) } },
         el("td", { class: "num" }, show(w.slot)),
         el("td", { class: "mono" }, show(w.actor_id), w.role === "eval" ? " (eval)" : ""),
-        el("td", {}, el("span", { class: `online ${w.online ? "yes" : "no"}` }), w.online ? "online" : "offline"),
+        w.refusal
+          ? el("td", { class: "refused", title: w.refusal }, el("span", { class: "online no" }), "refused: ", w.refusal)
+          : el("td", {}, el("span", { class: `online ${w.online ? "yes" : "no"}` }), w.online ? "online" : "offline"),
         el("td", {}, showAgo(w.last_seen)),
         el("td", { class: "num" }, show(w.steps)),
         el("td", { class: "num" }, show(w.episodes)),

@@ -9,6 +9,7 @@ noise answer 409) and is started with `--role eval`.
 from __future__ import annotations
 
 import json
+import logging
 import secrets
 from collections.abc import Callable, Sequence
 from typing import Annotated
@@ -24,10 +25,12 @@ from steady_shared.protocol.messages import PolicyWeights
 from steady_api import lifecycle, models
 from steady_api.auth import Principal
 from steady_api.deps import DbDep, PrincipalDep, RunId, Services, ServicesDep, readable_run
+from steady_api.models import utcnow
 from steady_api.noise import NoiseReplay, NoiseUnavailable, noise_shape
 from steady_api.schemas import (
     Assignment,
     NoiseOut,
+    RefusalReport,
     RegisterRequest,
     ReseedRequest,
     WorkerOut,
@@ -37,6 +40,7 @@ from steady_api.schemas import (
 from steady_api.spec import RunSpec
 from steady_api.zenoh_login import zenoh_login
 
+log = logging.getLogger(__name__)
 router = APIRouter(prefix="/api/v1/runs/{run_id}/workers", tags=["workers"])
 
 ERRORS = responses(401, 403, 404)
@@ -93,6 +97,8 @@ def worker_out(
         reseeds=worker.reseeds,
         registered=worker.registered,
         registered_at=worker.registered_at,
+        refusal=worker.refusal,
+        refused_at=worker.refused_at,
         weights_version=weights_version,
         rollouts=worker_counter(counters, worker.actor_id, "fragments"),
         stragglers=worker_counter(counters, worker.actor_id, "stragglers"),
@@ -215,6 +221,7 @@ def _claim(
                     raise _conflict(run, f"actor {actor_id} of run {run.id} is held by another robot token")
                 login(actor_id)
                 worker.registered = True
+                worker.refusal = worker.refused_at = None  # a robot that registers again is back
                 if worker.user_id is None:
                     worker.user_id = robot
                 db.commit()
@@ -372,6 +379,42 @@ def register_worker(
         zenoh=zenoh,
         argv=actor_argv(run, spec, worker, zenoh),
     )
+
+
+@router.post("/refusal", response_model=WorkerOut, responses={**ERRORS, **responses(404)})
+def report_refusal(
+    run_id: RunId, services: ServicesDep, db: DbDep, principal: PrincipalDep, body: RefusalReport
+) -> WorkerOut:
+    """A registered robot refuses its assignment (its allow-list, or an env it cannot make) and says
+    why: the worker shows it (`refusal`), a `worker` event carries it, and when as many training
+    robots as the run has slots have refused and none is online, the running or paused run fails
+    with the reason (its learner is told to stop), instead of waiting for robots that will not come."""
+    run = readable_run(principal, db, run_id, robot_allowed=True)
+    worker = db.scalar(
+        select(models.Worker).where(models.Worker.run_id == run_id, models.Worker.actor_id == body.actor_id)
+    )
+    if worker is None:
+        raise HTTPException(404, detail=f"run {run_id} has no registered actor {body.actor_id}")
+    if principal.role == "robot" and worker.user_id not in (None, principal.user_id):
+        raise HTTPException(403, detail=f"actor {body.actor_id} of run {run_id} is another robot token's")
+    worker.refusal, worker.refused_at, worker.online = body.reason, utcnow(), False
+    db.commit()
+    log.warning("run %s: robot %s refused its assignment: %s", run_id, body.actor_id, body.reason)
+    services.hub.publish(
+        "worker", run_id, {"actor_id": worker.actor_id, "slot": worker.slot, "refusal": body.reason}
+    )
+    workers = db.scalars(select(models.Worker).where(models.Worker.run_id == run_id)).all()
+    refusing = [w for w in workers if w.role == "train" and w.refusal]
+    slots = RunSpec.from_stored(run.spec).workers
+    if run.state in ("running", "paused") and len(refusing) >= slots and not any(w.online for w in workers):
+        error = f"every robot refused the run; {worker.actor_id}: {body.reason}"
+        if services.bridge is not None:
+            services.bridge.command(run_id, "stop", error)
+        previous = run.state
+        if (state := lifecycle.finish(db, run_id, failed=True, error=error)) is not None:
+            services.hub.publish("state", run_id, {"state": state, "previous": previous, "error": error})
+    db.refresh(worker)
+    return worker_out(worker)
 
 
 @router.post("/{slot}/reseed", response_model=WorkerOut, responses={**ERRORS, **CONFLICT})
