@@ -251,12 +251,21 @@ def print_summary(run_dir: Path, interrupted: bool) -> None:
                 f"mean |delta a| {means['mean_abs_action_diff']:.3f}"
             )
     bound = metrics.get("lead/max_lead_steps", 0)
-    lead = (
-        f"actors waited {metrics.get('lead/actor_wait_s', 0.0):.1f} s for training "
-        f"(lead at most {metrics.get('lead/max_steps', 0):.0f} of {bound:.0f} steps)"
-        if bound
-        else "actors never waited for training (max_lead_steps 0)"
-    )
+    most = metrics.get("lead/max_steps", 0)
+    waited = metrics.get("lead/actor_wait_s", 0.0)
+    if not bound:
+        lead = "actors never waited for training (max_lead_steps 0)"
+    elif (
+        waited == 0 and most > bound
+    ):  # real-time actors keep their rate: the bound holds only free-running ones
+        lead = (
+            f"actors never waited for training (at most {most:.0f} steps ahead of it; max_lead_steps "
+            f"{bound:.0f} holds back only actors without a control rate)"
+        )
+    else:
+        lead = (
+            f"actors waited {waited:.1f} s for training (at most {most:.0f} steps ahead, bound {bound:.0f})"
+        )
     if learner.get("algorithm", "sac") not in ON_POLICY:
         scheduled = metrics.get("train/scheduled_updates_per_step", 0.0)
         print(
