@@ -32,3 +32,22 @@ def test_the_lead_line(
     (tmp_path / "summary.json").write_text(json.dumps({**summary, "counters": {}, "metrics": metrics}))
     print_summary(tmp_path, interrupted=False)
     assert said in capsys.readouterr().out
+
+
+def test_the_deployable_policy_is_named_with_its_command(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    summary = {"num_timesteps": 100, "n_updates": 50, "episodes": 1, "weights_version": 3, "wall_s": 5.0}
+    summary |= {"checkpoint": str(tmp_path / "model.zip"), "algorithm": "sac", "counters": {}, "metrics": {}}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    policies = tmp_path / "checkpoint" / "policies"
+    policies.mkdir(parents=True)
+    for version in (2, 10):  # the newest by number, not by name
+        (policies / f"v{version}.steady").write_bytes(b"")
+    print_summary(tmp_path, interrupted=False, env_args="--env Pendulum-v1 --wrapper history")
+    said = capsys.readouterr().out
+    assert f"deployable policy: {policies / 'v10.steady'}" in said
+    assert (
+        f"steady-actor --policy {policies / 'v10.steady'} --deterministic --env Pendulum-v1 --wrapper history"
+        in said
+    )

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import shlex
 import signal
 import sys
 import time
@@ -21,6 +22,7 @@ from steady_shared.params.by_algorithm import from_zoo
 from steady_shared.params.run import ON_POLICY, Role, add_run_arguments, options_for, run_values
 from steady_shared.params.sac import HyperparamError, ZooParams
 from steady_shared.params.zoo_file import load_raw
+from steady_shared.policy_file import SUFFIX as POLICY_SUFFIX
 from steady_shared.ports import free_port
 from steady_shared.signals import stop_event
 from steady_shared.zenoh.session import ZenohSettings, open_session
@@ -173,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.api:
         code, api_run_dir = run_with_api(args, run_id, interrupt, free_port)
         if code in (0, 130):
-            print_summary(api_run_dir, code == 130)
+            print_summary(api_run_dir, code == 130, env_flags(args))
         return code
     exploration = args.exploration or ("gsde" if params.use_sde else "gaussian")
     print(
@@ -218,11 +220,21 @@ def main(argv: list[str] | None = None) -> int:
     if learner.returncode not in (0, -signal.SIGINT):
         print(f"learner exited with code {learner.returncode}:\n{tail(learner.log_path)}", file=sys.stderr)
         return 1
-    print_summary(run_dir, interrupt.is_set())
+    print_summary(run_dir, interrupt.is_set(), env_flags(args))
     return 130 if interrupt.is_set() else 0
 
 
-def print_summary(run_dir: Path, interrupted: bool) -> None:
+def env_flags(args: argparse.Namespace) -> str:
+    """`--env ENV` and the run's `--wrapper`s, as a person would type them again."""
+    return " ".join(
+        shlex.quote(part)
+        for part in ["--env", args.env, *(x for w in args.wrapper for x in ("--wrapper", w))]
+    )
+
+
+def print_summary(run_dir: Path, interrupted: bool, env_args: str = "--env ENV") -> None:
+    """The closing lines; `env_args`: the steady-actor flags that make the run's env (for the
+    deployable policy's command)."""
     summary_path = run_dir / "summary.json"
     if not summary_path.exists():
         print(f"no learner summary in {run_dir}", file=sys.stderr)
@@ -310,6 +322,14 @@ def print_summary(run_dir: Path, interrupted: bool) -> None:
             f"dropped batches {actor['dropped_batches']}"
         )
     print(f"checkpoint: {learner['checkpoint']}")
+    policies = sorted(
+        (run_dir / "checkpoint" / "policies").glob(f"v*{POLICY_SUFFIX}"), key=lambda p: int(p.stem[1:] or 0)
+    )
+    if policies:
+        print(
+            f"deployable policy: {policies[-1]} (run it with numpy alone: steady-actor --policy "
+            f"{policies[-1]} --deterministic {env_args}; docs/policy-export.md)"
+        )
 
 
 if __name__ == "__main__":
