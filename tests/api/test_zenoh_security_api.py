@@ -22,7 +22,7 @@ from steady_shared.ports import free_port
 from steady_shared.zenoh.certs import HTTPS_CERT_FILE, HTTPS_KEY_FILE, generate
 from steady_shared.zenoh.security import parse_user_lines
 
-from .conftest import ApiServer, make_token, start_api, wait_until
+from .conftest import ADMIN_TOKEN, ApiServer, make_token, start_api, wait_until
 
 pytestmark = [
     pytest.mark.timeout(240),
@@ -147,6 +147,27 @@ def test_robots_verify_the_apis_certificate(
     context = tls_context(api.url, str(secrets / "robot" / "ca.pem"), secured=True)
     assignment = register(api.url, token, "tls", context=context, timeout_s=10)
     assert assignment["zenoh"]["user"] == "worker-0" and assignment["zenoh"]["password"]
+
+
+def test_compose_setup_verifies_the_https_api(api: ApiServer, secrets: Path, tmp_path: Path) -> None:
+    """compose.secure.yaml's setup reaches the api over HTTPS with STEADY_API_CA, and refuses an api
+    whose certificate another CA signed."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[2] / "deploy" / "compose_setup.py"
+    spec = importlib.util.spec_from_file_location("compose_setup_https", path)
+    assert spec is not None and spec.loader is not None
+    setup = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(setup)
+    trusted = setup.Api(api.url, ADMIN_TOKEN, ca_file=str(secrets / "robot" / "ca.pem"))
+    trusted.wait_ready(10)
+    status, me = trusted.call("GET", "/api/v1/me")
+    assert status == 200 and me["role"] == "admin"  # over TLS verified against the deployment's CA
+    other = tmp_path / "other"
+    generate(other, robots=0, router_names=("127.0.0.1",))
+    untrusted = setup.Api(api.url, "x", ca_file=str(other / "ca" / "ca.pem"))
+    with pytest.raises(setup.SetupError, match="was not ready"):
+        untrusted.wait_ready(2)
 
 
 def test_registration_hands_out_the_actors_zenoh_login(
