@@ -37,12 +37,14 @@ class FakeApi:
     def __init__(self) -> None:
         self.argv: list[str] = []
         self.authorization: list[str] = []
+        self.paths: list[str] = []
         fake = self
 
         class Handler(BaseHTTPRequestHandler):
             def do_POST(self) -> None:
                 self.rfile.read(int(self.headers.get("content-length", 0)))
                 fake.authorization.append(self.headers.get("authorization", ""))
+                fake.paths.append(self.path)
                 body = json.dumps({"argv": fake.argv}).encode()
                 self.send_response(200)
                 self.send_header("content-type", "application/json")
@@ -98,7 +100,9 @@ def test_a_code_running_assignment_is_refused_by_the_robot(fake_api: FakeApi, tm
     assert done.returncode == 2, done.stdout + done.stderr
     assert "refuses the assignment: env factory 'os:system' is not on this robot's allow-list" in done.stderr
     assert not marker.exists()
-    assert fake_api.authorization == ["Bearer stdy_env"]
+    # the registration, then the refusal the robot reports (issue 16), both with the environment's token
+    assert fake_api.authorization == ["Bearer stdy_env", "Bearer stdy_env"]
+    assert fake_api.paths == ["/api/v1/runs/r1/workers/register", "/api/v1/runs/r1/workers/refusal"]
 
 
 @pytest.mark.parametrize(
