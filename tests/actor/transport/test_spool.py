@@ -1,7 +1,10 @@
 """Holding batches until they are acknowledged: the spool's bounds, the send cursor's rules, the
 spooler's numbering, and the spool directory (no network here; see test_delivery.py for Zenoh)."""
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -288,17 +291,13 @@ def test_a_spooler_with_a_directory_writes_held_batches_and_deletes_forgotten_on
     assert SpoolDir(tmp_path, "run", "a0").watermark == 2
 
 
-def test_a_restart_holds_the_consecutive_spooled_batches_and_counts_the_rest(tmp_path: Path) -> None:
-    import zenoh
+@contextmanager
+def offline_link(queue_capacity: int, spool_dir: Path | None) -> Iterator[Any]:
+    """An ActorLink of actor a0 (Pendulum-sized spaces) on a Zenoh session with no learner."""
     from steady_actor.transport.link import ActorLink
-    from steady_actor.transport.spooler import encode_held
     from steady_shared.protocol.messages import ActorHello, BoxSpace
     from steady_shared.zenoh.session import ZenohSettings, open_session
 
-    directory = SpoolDir(tmp_path, "run", "a0")
-    for seq in (0, 1, 3, 4):  # 2 never reached the disk (it was full), and 1 is corrupt
-        directory.write(seq, encode_held(batch(5), seq, directory.incarnation, 0, 1 << 20).data)
-    (tmp_path / f"{1:020d}.batch").write_bytes(b"\x81\xa1v\x03")
     hello = ActorHello(
         run_id="run",
         actor_id="a0",
@@ -309,20 +308,30 @@ def test_a_restart_holds_the_consecutive_spooled_batches_and_counts_the_rest(tmp
         sde_sample_freq=0,
         seed=0,
     )
-    session: zenoh.Session = open_session(ZenohSettings(listen=("tcp/127.0.0.1:0",)))
+    session = open_session(ZenohSettings(listen=("tcp/127.0.0.1:0",)))
     try:
-        link = ActorLink(
+        yield ActorLink(
             session,
             hello,
-            queue_capacity=10,
+            queue_capacity=queue_capacity,
             action_low=np.array([-2.0], np.float32),
             action_high=np.array([2.0], np.float32),
-            spool_dir=tmp_path,
+            spool_dir=spool_dir,
         )
-        stats = link.stats()
-        link.close(flush_timeout_s=0)
     finally:
         session.close()
+
+
+def test_a_restart_holds_the_consecutive_spooled_batches_and_counts_the_rest(tmp_path: Path) -> None:
+    from steady_actor.transport.spooler import encode_held
+
+    directory = SpoolDir(tmp_path, "run", "a0")
+    for seq in (0, 1, 3, 4):  # 2 never reached the disk (it was full), and 1 is corrupt
+        directory.write(seq, encode_held(batch(5), seq, directory.incarnation, 0, 1 << 20).data)
+    (tmp_path / f"{1:020d}.batch").write_bytes(b"\x81\xa1v\x03")
+    with offline_link(10, tmp_path) as link:
+        stats = link.stats()
+        link.close(flush_timeout_s=0)
     assert link.hello.incarnation == directory.incarnation
     # held batches must be consecutive: 3 and 4 are held; 0, the corrupt 1 and the missing 2 are
     # given up and counted (the learner counts them lost: batch 3 will carry oldest_held 3)
@@ -336,37 +345,11 @@ def test_a_restart_holds_the_consecutive_spooled_batches_and_counts_the_rest(tmp
 def test_a_stopping_actor_says_what_was_not_delivered_and_where(tmp_path: Path, spooled: bool) -> None:
     """Issue 18 item 5: actors stopped during a network cut exited with 205 transitions pending and,
     without a spool folder, said nothing of them. The exit report names the count and where they are."""
-    import zenoh
-    from steady_actor.transport.link import ActorLink
-    from steady_shared.protocol.messages import ActorHello, BoxSpace
-    from steady_shared.zenoh.session import ZenohSettings, open_session
-
-    hello = ActorHello(
-        run_id="run",
-        actor_id="a0",
-        observation_space=BoxSpace.of([-1.0] * 3, [1.0] * 3),
-        action_space=BoxSpace.of([-2.0], [2.0]),
-        control_hz=0.0,
-        exploration="auto",
-        sde_sample_freq=0,
-        seed=0,
-    )
-    session: zenoh.Session = open_session(ZenohSettings(listen=("tcp/127.0.0.1:0",)))
-    try:
-        link = ActorLink(
-            session,
-            hello,
-            queue_capacity=2,
-            action_low=np.array([-2.0], np.float32),
-            action_high=np.array([2.0], np.float32),
-            spool_dir=tmp_path if spooled else None,
-        )
+    with offline_link(2, tmp_path if spooled else None) as link:
         assert link.exit_report() is None
         for _ in range(3):  # no learner: nothing is acknowledged, and the third drops the first
             link.send(batch(5))
         link.close(flush_timeout_s=0)
-    finally:
-        session.close()
     report = link.exit_report()
     assert report is not None and "10 transitions (2 batches) were not acknowledged" in report
     assert (f"kept in {tmp_path}" in report) if spooled else ("LOST" in report and "--spool-dir" in report)
