@@ -118,19 +118,8 @@ def register(
     if role != "train":  # an api without evaluation roles refuses the field rather than ignoring it
         fields["role"] = role
     body = json.dumps(fields).encode()
-    request = urllib.request.Request(
-        url,
-        data=body,
-        method="POST",
-        headers={
-            "Authorization": f"Bearer {token}",
-            "Content-Type": "application/json",
-            "Accept": "application/json",
-        },
-    )
     try:
-        with urllib.request.urlopen(request, timeout=timeout_s, context=context) as response:
-            raw = response.read(MAX_RESPONSE_BYTES + 1)
+        raw = _post(url, token, body, context, timeout_s)
     except urllib.error.HTTPError as error:
         detail = _detail(error)
         raise RegistrationError(
@@ -154,6 +143,23 @@ def register(
     if not isinstance(assignment, dict):
         raise RegistrationError("the api's answer is not a JSON object")
     return assignment
+
+
+def _post(url: str, token: str, body: bytes, context: ssl.SSLContext | None, timeout_s: float) -> bytes:
+    """POST a JSON body with the robot token; the answer's first MAX_RESPONSE_BYTES + 1 bytes (so a
+    caller sees an answer that is too large). urllib's errors propagate."""
+    request = urllib.request.Request(
+        url,
+        data=body,
+        method="POST",
+        headers={
+            "Authorization": f"Bearer {token}",
+            "Content-Type": "application/json",
+            "Accept": "application/json",
+        },
+    )
+    with urllib.request.urlopen(request, timeout=timeout_s, context=context) as response:
+        return bytes(response.read(MAX_RESPONSE_BYTES + 1))
 
 
 def _detail(error: urllib.error.HTTPError) -> str:
@@ -212,15 +218,8 @@ def report_refusal(
     worker shows it, and a run every robot refused fails with the reason. Best effort: False (and a
     line on stderr) when the api cannot be told; the robot exits 2 either way."""
     body = json.dumps({"actor_id": actor_id, "reason": reason[:2000]}).encode()
-    request = urllib.request.Request(
-        api_url.rstrip("/") + REFUSAL_PATH.format(run_id=run_id),
-        data=body,
-        method="POST",
-        headers={"Authorization": f"Bearer {token}", "Content-Type": "application/json"},
-    )
     try:
-        with urllib.request.urlopen(request, timeout=timeout_s, context=context) as response:
-            response.read(MAX_RESPONSE_BYTES)
+        _post(api_url.rstrip("/") + REFUSAL_PATH.format(run_id=run_id), token, body, context, timeout_s)
         return True
     except (urllib.error.URLError, OSError) as error:
         print(f"steady-actor: could not tell the api of this refusal: {error}", file=sys.stderr)
