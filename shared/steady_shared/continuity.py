@@ -73,10 +73,12 @@ class ContinuityMeter:
 
     Keeps the previous action, the sum of normalised squared differences and the number of
     transitions; :attr:`value` equals :func:`continuity_cost` of every action passed since the last
-    :meth:`reset` (up to float64 rounding).
+    :meth:`reset` (up to float64 rounding). A step some intervention source commanded
+    (``update(action, intervened=True)``) is no action of the policy: the pairs it belongs to are
+    left out, so the cost runs over consecutive pairs of policy steps only.
     """
 
-    __slots__ = ("_abs_sum", "_count", "_dim", "_prev", "_range", "_sum")
+    __slots__ = ("_abs_sum", "_count", "_dim", "_has_prev", "_prev", "_range", "_sum")
 
     def __init__(self, low: np.ndarray, high: np.ndarray) -> None:
         lo, hi = _bounds(low, high)
@@ -85,43 +87,50 @@ class ContinuityMeter:
         self._prev = np.empty(self._dim, dtype=np.float64)
         self._sum = 0.0
         self._abs_sum = 0.0
-        self._count = -1  # number of transitions; -1 until the first action
+        self._count = 0  # consecutive pairs of policy steps counted
+        self._has_prev = False  # whether the last step was a policy step
 
     def reset(self) -> None:
         """Forget the episode: the next action starts a new sequence."""
         self._sum = 0.0
         self._abs_sum = 0.0
-        self._count = -1
+        self._count = 0
+        self._has_prev = False
 
-    def update(self, action: np.ndarray) -> None:
-        """Account for the next action (env units, shape ``[action_dim]``)."""
+    def update(self, action: np.ndarray, *, intervened: bool = False) -> None:
+        """Account for the next action (env units, shape ``[action_dim]``); an ``intervened`` one
+        only breaks the sequence."""
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (self._dim,):
             raise ValueError(f"action must have shape ({self._dim},), got {a.shape}.")
         if not np.isfinite(a).all():
             raise ValueError("action contains NaN or inf.")
-        if self._count >= 0:
+        if intervened:
+            self._has_prev = False
+            return
+        if self._has_prev:
             d = (a - self._prev) / self._range
             self._sum += float(np.dot(d, d))
             self._abs_sum += float(np.abs(d).sum())
-        self._count += 1
+            self._count += 1
+        self._has_prev = True
         self._prev[:] = a
 
     @property
     def transitions(self) -> int:
-        """Number of consecutive action pairs seen since the last reset."""
-        return max(self._count, 0)
+        """Number of consecutive pairs of policy steps seen since the last reset."""
+        return self._count
 
     @property
     def value(self) -> float:
-        """Continuity cost of the actions seen since the last reset (0.0 before two actions)."""
+        """Continuity cost of the pairs seen since the last reset (0.0 before the first)."""
         if self._count < 1:
             return 0.0
         return 100.0 * self._sum / (self._count * self._dim)
 
     @property
     def mean_abs_diff(self) -> float:
-        """:func:`mean_abs_action_diff` of the actions seen since the last reset (0.0 before two)."""
+        """:func:`mean_abs_action_diff` of the pairs seen since the last reset (0.0 before the first)."""
         if self._count < 1:
             return 0.0
         return 2.0 * self._abs_sum / (self._count * self._dim)

@@ -4,7 +4,8 @@ Written by the learner (`steady_learner.records`), read back by the api to catch
 it missed while it was down (`steady_api.catchup`), and by people. Every field of the report but
 `run_id` (the folder's run) is a column, so a row is the whole report: `report_from_row` rebuilds it.
 Rows of files written before `seq`, `policy_version`, `dropped_batches` and `lead_wait_s` were
-columns have those cells empty and cannot be rebuilt.
+columns have those cells empty and cannot be rebuilt; an empty `intervened_steps` (a file from
+before interventions) reads 0.
 """
 
 from __future__ import annotations
@@ -40,7 +41,10 @@ EPISODE_COLUMNS = (
     "policy_version",
     "dropped_batches",
     "lead_wait_s",
+    "intervened_steps",
 )
+_EMPTY_MEANS: dict[str, str] = {"intervened_steps": "0"}
+"""Columns whose empty cell (a row written before the column existed) has a known value."""
 _BOOLS = ("deterministic", "cut")
 _FLOATS = (
     "episode_return",
@@ -64,7 +68,7 @@ def report_from_row(row: dict[str, str], run_id: str) -> EpisodeReport:
     (the message's own checks, ranges and finite floats, raise ValueError too)."""
     values: dict[str, Any] = {"run_id": run_id}
     for column in EPISODE_COLUMNS:
-        cell = row.get(column)
+        cell = row.get(column) or _EMPTY_MEANS.get(column)
         if cell is None or cell == "":
             raise ValueError(f"column {column} is empty")
         try:

@@ -114,3 +114,19 @@ def test_mean_abs_action_diff_on_normalised_actions() -> None:
         meter.update(a)
     assert meter.mean_abs_diff == pytest.approx(mean_abs_action_diff(actions, low, high), rel=1e-12)
     assert mean_abs_action_diff(actions[:1], low, high) == 0.0
+
+
+def test_an_intervened_step_breaks_the_sequence_and_is_charged_nothing() -> None:
+    low, high = np.array([-1.0]), np.array([1.0])
+    meter = ContinuityMeter(low, high)
+    actions = [0.0, 0.5, -1.0, 1.0, 0.9, 0.8]
+    intervened = [False, False, True, True, False, False]
+    for a, flag in zip(actions, intervened, strict=True):
+        meter.update(np.array([a]), intervened=flag)
+    # the pairs (0.0, 0.5) and (0.9, 0.8): both ends policy steps
+    expected = continuity_cost(np.array([[0.0], [0.5]]), low, high) + continuity_cost(
+        np.array([[0.9], [0.8]]), low, high
+    )
+    assert meter.transitions == 2
+    assert meter.value == pytest.approx(expected / 2, rel=1e-12)
+    assert meter.mean_abs_diff == pytest.approx((0.25 + 0.05) / 2 * 2, rel=1e-12)

@@ -532,6 +532,15 @@ class _Field:
 _WIRE_DTYPES: Final = {"float32": _F32, "bool": _BOOL}
 
 
+def _or_none(rule: Callable[[Any, str], Any]) -> Callable[[Any, str], Any]:
+    """``rule``, letting ``None`` (msgpack nil: an optional field left absent) through unchanged."""
+
+    def apply(value: Any, path: str) -> Any:
+        return None if value is None else rule(value, path)
+
+    return apply
+
+
 def _rule(constraint: Constraint) -> _Field:
     """The reader and writer of a declared constraint."""
     match constraint:
@@ -551,11 +560,12 @@ def _rule(constraint: Constraint) -> _Field:
         case OneOf(values=values, noun=noun):
             read = _one_of(values, noun)
             return _Field(read, _scalar(read))
-        case Array(dtype=dtype, ndim=ndim, min_ndim=min_ndim):
+        case Array(dtype=dtype, ndim=ndim, min_ndim=min_ndim, optional=optional):
             wire = _WIRE_DTYPES[dtype]
-            return _Field(
-                _array_reader(wire, ndim, min_ndim), _array_writer(wire, ndim, min_ndim), array=True
-            )
+            read, write = _array_reader(wire, ndim, min_ndim), _array_writer(wire, ndim, min_ndim)
+            if optional:
+                read, write = _or_none(read), _or_none(write)
+            return _Field(read, write, array=True)
         case Space():
             return _Field(_box, _box_writer)
         case ArrayMap():
@@ -652,6 +662,9 @@ def _check_batch(values: dict[str, Any], name: str) -> None:
         raise ProtocolError(
             "field", f"{name}.oldest_held: {values['oldest_held']} is past seq {values['seq']}"
         )
+    intervened = values["intervened"]
+    if intervened is not None and (m := intervened.shape[0]) != n:
+        raise ProtocolError("shape", f"{name}.intervened: {m} transitions, observations has {n}")
     if values["next_observations"].shape != values["observations"].shape:
         raise ProtocolError(
             "shape",
@@ -660,10 +673,20 @@ def _check_batch(values: dict[str, Any], name: str) -> None:
         )
 
 
+def _check_report(values: dict[str, Any], name: str) -> None:
+    if values["intervened_steps"] > values["length"]:
+        raise ProtocolError(
+            "field",
+            f"{name}.intervened_steps: {values['intervened_steps']} is more than the episode's "
+            f"{values['length']} steps",
+        )
+
+
 _CHECKS: Final[dict[type[Message], Callable[[dict[str, Any], str], None]]] = {
     HelloReply: _check_reply,
     Command: _check_command,
     TransitionBatch: _check_batch,
+    EpisodeReport: _check_report,
 }
 """Rules that relate several fields of one message (checked after every field)."""
 
@@ -678,7 +701,8 @@ def _newer_fields(fields: Set[str], added: dict[str, int]) -> str:
     for field in fields:
         by_version.setdefault(added[field], set()).add(field)
     parts = [f"{_key_list(names)} from schema version {v} on" for v, names in sorted(by_version.items())]
-    return f"field{'s' if len(fields) > 1 else ''} {parts[0].replace(' from', ' exist from', 1)}" + "".join(
+    verb = " exist from" if len(fields) > 1 else " exists from"
+    return f"field{'s' if len(fields) > 1 else ''} {parts[0].replace(' from', verb, 1)}" + "".join(
         f", {part}" for part in parts[1:]
     )
 

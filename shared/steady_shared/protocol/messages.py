@@ -1,4 +1,4 @@
-"""Typed messages of Steady's wire protocol (schema version 5, which also reads versions 2 to 4).
+"""Typed messages of Steady's wire protocol (schema version 7, which also reads versions 2 to 6).
 
 Every message is a frozen dataclass, and this is the only place its fields are declared: each field
 carries its wire rule (range, dtype, shape, finiteness, id syntax; see
@@ -37,7 +37,7 @@ from steady_shared.protocol.schema import (
     constraints,
 )
 
-SCHEMA_VERSION = 6
+SCHEMA_VERSION = 7
 """Newest version of the wire schema this package speaks; every encoded message carries one as ``"v"``."""
 
 OLDEST_SCHEMA_VERSION = 2
@@ -59,6 +59,10 @@ command with ``Command.episodes`` and ``weights_version``."""
 FRESH_COMMANDS_VERSION = 6
 """First schema version with fresh commands: ``Command.issuer``, ``issuer_epoch``, ``issuer_seq`` and
 ``sent_at`` (:mod:`steady_shared.protocol.freshness`), ``HelloReply.fresh_commands``."""
+
+INTERVENTION_VERSION = 7
+"""First schema version with human interventions: ``TransitionBatch.intervened``,
+``EpisodeReport.intervened_steps``, ``HelloReply.takes_interventions``."""
 
 INCARNATION_MAX = 2**63 - 1
 """Largest ``incarnation`` (an actor draws one in ``[1, INCARNATION_MAX]``; 0 means "none", version 2)."""
@@ -112,6 +116,7 @@ _IncarnationV3 = Annotated[int, Int(0, INCARNATION_MAX), Since(3)]
 _AtLeastV4 = Since(ON_POLICY_VERSION)
 _AtLeastV5 = Since(CREDIT_VERSION)
 _AtLeastV6 = Since(FRESH_COMMANDS_VERSION)
+_AtLeastV7 = Since(INTERVENTION_VERSION)
 
 
 def is_valid_id(value: object) -> bool:
@@ -264,6 +269,10 @@ class HelloReply:
     steps the actor may take beyond those the learner has trained on and published weights for (see
     :class:`Credit`). A learner sets them only in a reply to an actor that said ``protocol`` >= 5, so
     an older actor keeps reading the reply.
+
+    Version 7: ``takes_interventions`` is True when the learner stores which steps were intervened
+    (``TransitionBatch.intervened``); a learner sets it only in a reply to an actor that said
+    ``protocol`` >= 7. An actor told nothing sends intervened steps as ordinary ones.
     """
 
     run_id: _Id
@@ -285,6 +294,7 @@ class HelloReply:
     grants_credit: Annotated[bool, Flag(), _AtLeastV5] = False
     max_lead_steps: Annotated[int, Int(0), _AtLeastV5] = 0
     fresh_commands: Annotated[bool, Flag(), _AtLeastV6] = False
+    takes_interventions: Annotated[bool, Flag(), _AtLeastV7] = False
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -301,6 +311,11 @@ class TransitionBatch:
     ``oldest_held`` (-1 <= oldest_held <= seq) the oldest sequence number the actor still holds for
     resending: numbers below it that the learner has not received are gone for good (the learner
     counts them lost, the actor counts them dropped). -1 (version 2): the actor resends nothing.
+
+    Version 7: ``intervened`` is bool ``[n]``, True where a human (or another intervention source)
+    overrode the policy and ``actions`` holds what it commanded instead; ``None`` (nil, or absent
+    from an older message) when no step of the batch was intervened. An actor sends it only to a
+    learner whose hello reply said ``takes_interventions``.
     """
 
     run_id: _Id
@@ -315,11 +330,17 @@ class TransitionBatch:
     truncated: _Flags
     incarnation: _IncarnationV3 = 0
     oldest_held: Annotated[int, Int(-1), Since(3)] = -1
+    intervened: Annotated[np.ndarray | None, Array("bool", ndim=1, optional=True), _AtLeastV7] = None
 
     @property
     def size(self) -> int:
         """Number of transitions ``n``."""
         return int(self.rewards.shape[0])
+
+    @property
+    def intervened_mask(self) -> np.ndarray:
+        """``intervened``, or all False when the batch carries none."""
+        return np.zeros(self.size, dtype=bool) if self.intervened is None else self.intervened
 
     def __eq__(self, other: object) -> bool:
         return _dataclass_equal(self, other)
@@ -370,6 +391,10 @@ class EpisodeReport:
     not yet trained on by the learner when it took them (see :class:`Credit`). ``cut`` is True when
     the episode did not end by the env's own termination or truncation (a stop, pause, estop, step
     limit or non-finite input ended it): training returns count complete episodes only.
+
+    Version 7: ``intervened_steps`` (0 <= intervened_steps <= length) is how many of the episode's
+    steps an intervention source commanded instead of the policy; ``continuity_cost`` and
+    ``mean_abs_action_diff`` then run over the consecutive pairs of policy steps only.
     """
 
     run_id: _Id
@@ -395,6 +420,7 @@ class EpisodeReport:
     lead_wait_s: Annotated[float, Float(0.0), _AtLeastV5] = 0.0
     lead_steps: Annotated[int, Int(0), _AtLeastV5] = 0
     cut: Annotated[bool, Flag(), _AtLeastV5] = False
+    intervened_steps: Annotated[int, Int(0), _AtLeastV7] = 0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

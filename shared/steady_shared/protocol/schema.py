@@ -61,12 +61,14 @@ class OneOf:
 class Array:
     """A numpy array of ``dtype`` (little-endian float32 or bool); float32 data must be finite.
 
-    ``ndim`` fixes the number of dimensions, ``min_ndim`` bounds it from below.
+    ``ndim`` fixes the number of dimensions, ``min_ndim`` bounds it from below. With ``optional`` the
+    field may also be ``None`` (msgpack nil on the wire): the field's default, meaning "absent".
     """
 
     dtype: Literal["float32", "bool"]
     ndim: int | None = None
     min_ndim: int = 0
+    optional: bool = False
 
 
 @dataclass(frozen=True, slots=True)

@@ -480,8 +480,8 @@ def test_overlong_string_is_malformed() -> None:
 @pytest.mark.parametrize(
     "version, needle",
     [
-        (8, "unknown schema version 8 (this peer speaks 2 to 6)"),
-        (7, "unknown schema version 7 (this peer speaks 2 to 6)"),
+        (9, "unknown schema version 9 (this peer speaks 2 to 7)"),
+        (8, "unknown schema version 8 (this peer speaks 2 to 7)"),
         (1, "unknown schema version 1"),
         (0, "unknown schema version 0"),
         (-1, "unknown schema version -1"),

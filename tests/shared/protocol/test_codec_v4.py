@@ -112,7 +112,7 @@ def test_version_4_fields_in_older_messages_are_refused_naming_the_version() -> 
     rejected(
         pack(hello | {"v": 3}),
         "schema_version",
-        "actor_hello: field 'protocol' exist from schema version 4 on",
+        "actor_hello: field 'protocol' exists from schema version 4 on",
     )
 
 
