@@ -36,6 +36,8 @@ from steady_actor.control.rollout_loop import RolloutLoop
 from steady_actor.control.sac_loop import SWAP_POINTS, ControlLoop, LoopSettings
 from steady_actor.envs.build import make_env
 from steady_actor.envs.errors import EnvSpecError
+from steady_actor.intervention.source import InterventionSource, make_source
+from steady_actor.intervention.source import close as close_source
 from steady_actor.transport.link import ActorLink, HelloRefused, StoppedWaiting
 from steady_actor.transport.spool_dir import SpoolError
 
@@ -140,6 +142,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--cpu", type=int, default=None, help="Pin the control-loop thread to this CPU.")
     parser.add_argument("--summary-file", type=Path, default=None, help="Write a JSON summary here at exit.")
+    parser.add_argument(
+        "--intervene",
+        metavar="SOURCE",
+        default=None,
+        help="Let a human (or a script) command the robot instead of the policy: 'terminal' (type actions "
+        "on standard input) or MODULE:NAME of a function (obs, step) -> action or None "
+        "(docs/interventions.md).",
+    )
     add_run_arguments(parser, "actor")
     add_registration_arguments(parser)
     add_zenoh_arguments(parser)
@@ -337,13 +347,15 @@ def main(argv: list[str] | None = None) -> int:
         check_link_args(args)
         zenoh_settings = zenoh_settings_from_args(args)
         env = make_env(args.env, kwargs=env_kwargs, wrappers=args.wrapper, imports=args.env_import)
+        box: Any = env.action_space  # a Box: make_env refuses any other action space
+        intervention = make_source(args.intervene, box.low, box.high) if args.intervene else None
     except (ValueError, EnvSpecError) as error:
         if join is not None:  # the api assigned what this robot cannot run: the run must hear why
             join.report_refusal(args.actor_id, f"this robot cannot run its assignment: {error}")
         parser.error(str(error))
     stop = stop_event()
     try:
-        summary = run_actor(args, env, loop_settings, zenoh_settings, stop)
+        summary = run_actor(args, env, loop_settings, zenoh_settings, stop, intervention)
     except HelloRefused as error:
         log.error("the learner refused this actor: %s", error)
         return 2
@@ -360,6 +372,8 @@ def main(argv: list[str] | None = None) -> int:
         log.error("%s", error)
         return 5
     finally:
+        if intervention is not None:
+            close_source(intervention)
         env.close()
     if args.summary_file:
         args.summary_file.write_text(json.dumps(summary, indent=2))
@@ -372,6 +386,7 @@ def run_actor(
     loop_settings: LoopSettings,
     zenoh_settings: Any,
     stop: threading.Event,
+    intervention: InterventionSource | None = None,
 ) -> dict[str, Any]:
     obs_space, act_space = env.observation_space, env.action_space
     hello = ActorHello(
@@ -384,7 +399,7 @@ def run_actor(
         sde_sample_freq=args.sde_sample_freq if args.sde_sample_freq is not None else 0,
         seed=args.noise_seed if args.noise_seed is not None else args.seed,
         role=args.role,
-        protocol=SCHEMA_VERSION,  # rollouts, obs normalization (4), training credit (5), fresh commands (6)
+        protocol=SCHEMA_VERSION,  # rollouts (4), training credit (5), fresh commands (6), interventions (7)
     )
     session = open_session(zenoh_settings)
     try:
@@ -412,9 +427,9 @@ def run_actor(
             loop: ControlLoop | RolloutLoop
             try:
                 if reply.algorithm in ON_POLICY_ALGORITHMS:
-                    loop = RolloutLoop(env, link, reply, loop_settings, stop)
+                    loop = RolloutLoop(env, link, reply, loop_settings, stop, intervention)
                 else:
-                    loop = ControlLoop(env, link, reply, loop_settings, stop)
+                    loop = ControlLoop(env, link, reply, loop_settings, stop, intervention)
             except ValueError as error:
                 if reply.algorithm in ON_POLICY_ALGORITHMS:
                     raise HelloRefused(f"cannot join this {reply.algorithm} run: {error}") from None

@@ -3,7 +3,6 @@ swap point, the exploration matrix changes exactly at the schedule's steps, eval
 
 import threading
 import time
-from collections.abc import Iterator
 from dataclasses import replace
 from typing import Any
 
@@ -13,12 +12,12 @@ import pytest
 import zenoh
 from steady_actor.control.explorers import GSDEExplorer
 from steady_actor.control.sac_loop import ControlLoop, LoopSettings
+from steady_actor.intervention.source import InterventionSource
 from steady_actor.transport.link import ActorLink
 from steady_shared.policies.obs_normalization import ObsNormalizer, to_weights
 from steady_shared.policies.sac_actor import PolicyConfig
 from steady_shared.protocol.codec import decode, encode
 from steady_shared.protocol.messages import ActorHello, BoxSpace, EpisodeReport, HelloReply, PolicyWeights
-from steady_shared.zenoh.session import ZenohSettings, open_session
 
 EPISODE = 12
 
@@ -68,21 +67,14 @@ class Recorder(gym.Wrapper[Any, Any, Any, Any]):
         return self.env.step(action)
 
 
-@pytest.fixture
-def session() -> Iterator[zenoh.Session]:
-    session = open_session(ZenohSettings(listen=("tcp/127.0.0.1:0",)))
-    try:
-        yield session
-    finally:
-        session.close()
-
-
 def _loop(
     session: zenoh.Session,
     settings: LoopSettings,
     sde_sample_freq: int = 4,
     learning_starts: int = 0,
     eval_every_steps: int = 0,
+    intervention: InterventionSource | None = None,
+    takes_interventions: bool = True,
 ) -> tuple[ControlLoop, Recorder]:
     env = Recorder(gym.wrappers.TimeLimit(gym.make("Pendulum-v1").unwrapped, EPISODE))
     space = env.observation_space
@@ -116,9 +108,10 @@ def _loop(
         sde_sample_freq=sde_sample_freq,
         eval_every_steps=eval_every_steps,
         eval_episodes=2,
+        takes_interventions=takes_interventions,
     )
     link._store_weights(_weights(0))
-    loop = ControlLoop(env, link, reply, settings, stop=threading.Event())
+    loop = ControlLoop(env, link, reply, settings, stop=threading.Event(), intervention=intervention)
     env.loop = loop
     return loop, env
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
@@ -20,7 +19,6 @@ from steady_shared.policies.actor_critic import ActorCriticConfig
 from steady_shared.policies.obs_normalization import ObsNormalizer, to_weights
 from steady_shared.protocol.codec import encode
 from steady_shared.protocol.messages import ActorHello, BoxSpace, EpisodeReport, HelloReply, PolicyWeights
-from steady_shared.zenoh.session import ZenohSettings, open_session
 
 from tests.float32 import assert_f32_close
 
@@ -109,15 +107,6 @@ def ac_weights(version: int, *, use_sde: bool = True, bias: float = 1.5, **extra
         arrays=extra.pop("arrays", arrays),
         config=extra.pop("config", config.to_dict()),
     )
-
-
-@pytest.fixture
-def session() -> Iterator[zenoh.Session]:
-    session = open_session(ZenohSettings(listen=("tcp/127.0.0.1:0",)))
-    try:
-        yield session
-    finally:
-        session.close()
 
 
 class Rig:

@@ -1,8 +1,16 @@
 """What the SAC control loop (`loop.py`) and the on-policy worker (`rollout_loop.py`) share: their
 settings, and `LoopBase`, which holds the env, the link, the safe action, the rate keeper, the batch
 being filled and the episode's continuity meter, installs weights, cuts batches (one policy version
-each, a partial batch once its first transition is `flush_interval_s` old), sends episode reports and
-writes the common part of the summary."""
+each, a partial batch once its first transition is `flush_interval_s` old), asks the intervention
+source (if any) at every training step, sends episode reports and writes the common part of the
+summary.
+
+Interventions (`steady_actor.intervention`): a training step whose source returns an action applies
+it instead of the policy's (clipped into the bounds) and records it as that transition's action,
+flagged intervened when the learner takes the flag (`HelloReply.takes_interventions`); the step
+is left out of the continuity cost and counted in the episode's `intervened_steps`. A source that
+raises or returns a non-finite or misshapen action is unsafe input: the safe action is held and
+the episode ends. Evaluation episodes are the policy's own: the source is not asked."""
 
 from __future__ import annotations
 
@@ -26,6 +34,8 @@ from steady_shared.protocol.messages import ROLES, EpisodeReport, HelloReply, Po
 from steady_actor.control.realtime import RealtimeSettings
 from steady_actor.control.safety import SafeHold
 from steady_actor.control.timing import RateKeeper, TickStats
+from steady_actor.intervention import source as intervention_source
+from steady_actor.intervention.source import InterventionSource
 from steady_actor.transport.batching import BatchBuilder, Transition
 from steady_actor.transport.link import ActorLink
 
@@ -118,6 +128,7 @@ class LoopBase:
         reply: HelloReply,
         settings: LoopSettings,
         stop: threading.Event,
+        intervention: InterventionSource | None = None,
     ) -> None:
         """Build the shared state, then the subclass's own (`_configure`)."""
         action_space, obs_space = env.action_space, env.observation_space
@@ -137,6 +148,19 @@ class LoopBase:
             reply.run_id, link.hello.actor_id, obs_space.shape, action_space.shape, settings.batch_size
         )
         self.meter = ContinuityMeter(self.low, self.high)
+        self.intervention = intervention
+        self.batch.flags_interventions = reply.takes_interventions
+        if intervention is not None and not reply.takes_interventions:
+            log.warning(
+                "this learner does not store interventions (it speaks an older protocol): intervened "
+                "steps are sent as ordinary ones"
+            )
+        self._intervened = 0
+        """Steps of the current episode the intervention source commanded."""
+        self.intervened_steps = 0
+        self.takeovers = 0
+        """Times the source took over from the policy (a step intervened after one that was not)."""
+        self._was_intervened = False
         self.weights: PolicyWeights | None = None
         self.normalizer: ObsNormalizer | None = None
         self.versions_installed: deque[int] = deque(maxlen=VERSIONS_KEPT)
@@ -265,6 +289,10 @@ class LoopBase:
             return None
         self.meter.reset()
         self._primary = self._penalty = 0.0
+        self._intervened = 0
+        self._was_intervened = False
+        if self.intervention is not None:
+            intervention_source.start_episode(self.intervention)
         self.episode_ticks.reset()
         self.rate.restart()  # the reset's duration is not part of the schedule
         return obs
@@ -277,24 +305,59 @@ class LoopBase:
         self.run_ticks.add(now, lateness)
         return now
 
-    def _env_step(self, action: np.ndarray, index: int) -> tuple[np.ndarray, float, bool, bool] | None:
+    def _override(self, obs: np.ndarray, index: int) -> tuple[np.ndarray | None, bool]:
+        """Ask the intervention source about training step `index` of the episode: (its action in
+        env units, clipped into the bounds, or None to let the policy act; False when what it did
+        is unsafe input, the safe action then held)."""
+        source = self.intervention
+        if source is None:
+            return None, True
+        try:
+            chosen = source.action(obs, index)
+        except Exception as error:  # the source is the user's code: its failure holds the robot
+            self.safety.unsafe_input(f"the intervention source failed at step {index}: {error!r}")
+            return None, False
+        if chosen is None:
+            self._was_intervened = False
+            return None, True
+        action = np.asarray(chosen, dtype=np.float32)
+        if action.shape != self.low.shape or not np.isfinite(action).all():
+            self.safety.unsafe_input(
+                f"the intervention source's action at step {index} is not finite or has shape "
+                f"{list(action.shape)}, not {list(self.low.shape)}"
+            )
+            return None, False
+        self._intervened += 1
+        self.intervened_steps += 1
+        if not self._was_intervened:
+            self.takeovers += 1
+        self._was_intervened = True
+        return np.clip(action, self.low, self.high), True
+
+    def _env_step(
+        self, action: np.ndarray, index: int, *, intervened: bool = False
+    ) -> tuple[np.ndarray, float, bool, bool] | None:
         """Step the env with `action` (env units): next observation, reward, terminated, truncated,
-        with the continuity meter and the reward parts updated. None when the env returned a
-        non-finite observation or reward (the safe action is then held, see `SafeHold`)."""
+        with the continuity meter (which leaves an `intervened` step out) and the reward parts
+        updated. None when the env returned a non-finite observation or reward (the safe action is
+        then held, see `SafeHold`)."""
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         next_obs = np.asarray(next_obs, dtype=np.float32)
         reward = float(reward)
         if not (np.isfinite(next_obs).all() and math.isfinite(reward)):
             self.safety.unsafe_input(f"step {index} returned a non-finite observation or reward")
             return None
-        self._account_step(action, reward, info)
+        self._account_step(action, reward, info, intervened=intervened)
         return next_obs, reward, bool(terminated), bool(truncated)
 
-    def _account_step(self, action: np.ndarray, reward: float, info: Any) -> None:
-        """A finite step the episode counts: the continuity meter takes the env action, and the
-        reward parts (a wrapper's ``reward_primary`` / ``reward_penalty``, else all primary)."""
+    def _account_step(
+        self, action: np.ndarray, reward: float, info: Any, *, intervened: bool = False
+    ) -> None:
+        """A finite step the episode counts: the continuity meter takes the env action (an
+        intervened one only breaks its sequence), and the reward parts (a wrapper's
+        ``reward_primary`` / ``reward_penalty``, else all primary)."""
         parts = info if isinstance(info, dict) else {}
-        self.meter.update(action)
+        self.meter.update(action, intervened=intervened)
         self._primary += float(parts.get("reward_primary", reward))
         self._penalty += float(parts.get("reward_penalty", 0.0))
 
@@ -307,7 +370,7 @@ class LoopBase:
         """What the policy sees: `obs` through the installed weights' normalizer, if any."""
         return obs if self.normalizer is None else self.normalizer(obs)
 
-    def _record(self, step: Transition, now: float, version: int) -> None:
+    def _record(self, step: Transition, now: float, version: int, *, intervened: bool = False) -> None:
         """Add one transition of policy `version`, cutting the batch on a version change, when full
         and when its first transition is `flush_interval_s` old."""
         batch = self.batch
@@ -315,7 +378,7 @@ class LoopBase:
             self.link.send(batch.take())
         if not len(batch):
             self._batch_started = now
-        batch.add(*step, version)
+        batch.add(*step, version, intervened)
         if batch.full or now - self._batch_started >= self.settings.flush_interval_s:
             self.link.send(batch.take())
 
@@ -363,16 +426,18 @@ class LoopBase:
             cut=cut,
             lead_wait_s=lead_wait_s,
             lead_steps=lead_steps,
+            intervened_steps=0 if deterministic else self._intervened,
         )
         self.report_seq += 1
         self.link.send(report)
         log.info(
-            "%s episode %d%s: return %.2f, length %d, continuity cost %.3f, %.1f Hz",
+            "%s episode %d%s: return %.2f, length %d%s, continuity cost %.3f, %.1f Hz",
             "eval" if deterministic else "train",
             self.episodes,
             " (cut short)" if cut else "",
             episode_return,
             length,
+            f" ({report.intervened_steps} intervened)" if report.intervened_steps else "",
             report.continuity_cost,
             report.achieved_hz,
         )
@@ -406,4 +471,9 @@ class LoopBase:
             "jitter_p50_ms": ticks.lateness_percentile_s(50) * 1000.0,
             "jitter_p99_ms": ticks.lateness_percentile_s(99) * 1000.0,
             "jitter_max_ms": ticks.max_lateness_s() * 1000.0,
+            "intervention": getattr(self.intervention, "name", type(self.intervention).__name__)
+            if self.intervention is not None
+            else None,
+            "intervened_steps": self.intervened_steps,
+            "takeovers": self.takeovers,
         }

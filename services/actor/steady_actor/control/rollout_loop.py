@@ -28,6 +28,10 @@ step that produced non-finite output is recorded as a truncated stand-in that en
 finite observation with reward 0 (and counted in `non_finite_episodes`). `max_steps` and
 `max_episodes` are checked between rollouts (a worker leaves with whole rollouts).
 
+An intervention source (`loop_base.py`) is asked at every rollout step after the noise drew its
+sample; an intervened step records the policy-space action whose env action the source commanded,
+flagged intervened (the learner leaves it out of the losses, docs/interventions.md).
+
 An evaluation actor (role eval) runs the run's evaluation protocol as in the SAC loop
 (`loop_base.py`), each episode with `predict(deterministic=True)`: `env_action(mean)`.
 """
@@ -274,19 +278,30 @@ class RolloutLoop(LoopBase):
             self._stand_in(policy, version, obs, purpose)
             return
         env_action = policy.env_action(sample)
-        result = self._env_step(env_action, self._length)
+        intervened = False
+        if purpose != EVALUATE:
+            override, safe = self._override(obs, self._length)
+            if not safe:
+                self._stand_in(policy, version, obs, purpose)
+                return
+            if override is not None:  # recorded as the policy-space action whose env action it is
+                env_action, sample, intervened = override, self._policy_space(policy, override), True
+        result = self._env_step(env_action, self._length, intervened=intervened)
         if result is None:
             self._stand_in(policy, version, obs, purpose, sample)
             return
         next_obs, reward, terminated, truncated = result
-        self._advance(version, Transition(obs, sample, reward, next_obs, terminated, truncated), purpose, now)
+        step = Transition(obs, sample, reward, next_obs, terminated, truncated)
+        self._advance(version, step, purpose, now, intervened=intervened)
 
-    def _advance(self, version: int, step: Transition, purpose: str, now: float) -> None:
+    def _advance(
+        self, version: int, step: Transition, purpose: str, now: float, *, intervened: bool = False
+    ) -> None:
         """Count and record (or not) one transition, and end the episode when it is done."""
         self._return += step.reward
         self._length += 1
         if purpose == SEND:
-            self._record(step, now, version)
+            self._record(step, now, version, intervened=intervened)
             self.steps_total += 1
         elif purpose == DISCARD:
             self.discarded_steps += 1

@@ -24,6 +24,10 @@ counted in `non_finite_episodes`. The loop itself goes on.
 Weights that carry observation statistics (a run with `normalize`) come with a frozen normalizer:
 the policy acts on normalized observations, the transitions carry the raw ones.
 
+An intervention source (`steady_actor.intervention`, `loop_base.py`) is asked at every training step
+after the policy chose: the policy and its noise stream advance either way, so an intervened step
+leaves the exploration of the steps after it as it would have been.
+
 Commands: stop ends after the current step; pause holds the safe action and waits (the paused
 episode ends there, and a new one starts on resume); estop holds the safe action at once and stops
 stepping for good (`safety.py`).
@@ -195,10 +199,17 @@ class ControlLoop(LoopBase):
                 break
             now = self._tick()
             action = self._choose(obs, length, deterministic)
+            intervened = False
+            if not deterministic:
+                override, safe = self._override(obs, length)
+                if not safe:
+                    break
+                if override is not None:
+                    action, intervened = override, True
             if not np.isfinite(action).all():
                 self.safety.unsafe_input("the policy's action is not finite")
                 break
-            result = self._env_step(action, length)
+            result = self._env_step(action, length, intervened=intervened)
             if result is None:
                 break  # that transition is not recorded: the episode ends with the steps before it
             next_obs, reward, terminated, truncated = result
@@ -208,7 +219,7 @@ class ControlLoop(LoopBase):
             if not deterministic:
                 version = self.policy_version
                 step = Transition(obs, action, reward, next_obs, terminated, truncated)
-                self._record(step, now, version)
+                self._record(step, now, version, intervened=intervened)
                 self.steps_total += 1
                 if self.settings.max_steps and self.steps_total >= self.settings.max_steps:
                     done = True

@@ -39,6 +39,10 @@ class BatchBuilder:
         self._rew = np.empty(capacity, dtype=np.float32)
         self._term = np.empty(capacity, dtype=bool)
         self._trunc = np.empty(capacity, dtype=bool)
+        self._intervened = np.zeros(capacity, dtype=bool)
+        self.flags_interventions = False
+        """Whether batches carry `intervened` (the learner said it takes it); without, an intervened
+        step goes as an ordinary one."""
         self._n = 0
         self._policy_version = -1
         self.next_seq = 0
@@ -59,8 +63,10 @@ class BatchBuilder:
         terminated: bool,
         truncated: bool,
         policy_version: int,
+        intervened: bool = False,
     ) -> None:
-        """Add one transition. A batch holds one policy version: callers `take()` on a change."""
+        """Add one transition (`intervened`: an intervention source chose its action). A batch holds
+        one policy version: callers `take()` on a change."""
         i = self._n
         self._obs[i] = obs
         self._act[i] = action
@@ -68,6 +74,7 @@ class BatchBuilder:
         self._next[i] = next_obs
         self._term[i] = terminated
         self._trunc[i] = truncated
+        self._intervened[i] = intervened
         self._policy_version = policy_version
         self._n = i + 1
 
@@ -78,6 +85,7 @@ class BatchBuilder:
     def take(self) -> TransitionBatch:
         """The batch of everything added since the last take, with the next sequence number."""
         n = self._n
+        flags = self._intervened[:n]
         batch = TransitionBatch(
             run_id=self.run_id,
             actor_id=self.actor_id,
@@ -89,6 +97,7 @@ class BatchBuilder:
             next_observations=self._next[:n].copy(),
             terminated=self._term[:n].copy(),
             truncated=self._trunc[:n].copy(),
+            intervened=flags.copy() if self.flags_interventions and flags.any() else None,
         )
         self.next_seq += 1
         self._n = 0
