@@ -59,12 +59,12 @@ OWN: dict[str, set[str]] = {
         *("--swap-at", "--sde-sample-freq", "--max-steps", "--max-episodes", "--eval-episodes"),
         *("--eval-every-steps", "--eval-between-episodes", "--hello-timeout-s", "--rt-priority", "--cpu"),
         *("--summary-file", "--api-url", "--token", "--token-file", "--allow-env", "--allow-import"),
-        *("--allow-wrapper", "--allow-file", "--api-ca", *ZENOH),
+        *("--allow-wrapper", "--allow-file", "--api-ca", "--intervene", *ZENOH),
     },
     "launcher": {
         *("-h", "--help", "--env", "--run-id", "--runs-dir", "--hyperparams", "--hyperparams-entry"),
         *("-p", "--param", "--exploration", "-e", "--exploration-param", "--wrapper", "--port"),
-        *("--torch-threads", "--no-spool", "--quiet", "--api", "--api-port", "--keep-api"),
+        *("--torch-threads", "--no-spool", "--quiet", "--api", "--api-port", "--keep-api", "--intervene"),
     },
     "cli": {
         *("-h", "--help", "--api-url", "--token", "--timeout", "--json", "--name", "--env", "-p"),
@@ -192,6 +192,7 @@ CHANGED = {
     "control_hz": 25.0,
     "sync_at_reset": True,
     "max_lead_steps": 64,
+    "intervention_ratio": 0.5,
     "sync_timeout_s": 12.5,
     "rollout_timeout_s": 2.5,
     "min_workers": 2,

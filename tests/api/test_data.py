@@ -230,3 +230,32 @@ def test_the_api_catches_up_after_a_restart(tmp_path: Path, database_url: str) -
         if peer is not None:
             peer.close()
         server.stop()
+
+
+def test_interventions_are_recorded_charted_and_scraped(api: ApiServer, admin: httpx.Client) -> None:
+    run_id = make_run(admin, name="interventions", intervention_ratio=0.5)["id"]
+    assert get(admin, f"/api/v1/runs/{run_id}")["spec"]["intervention_ratio"] == 0.5
+    admin.post(f"/api/v1/runs/{run_id}/start").raise_for_status()
+    peer = ZenohPeer(api, run_id)
+    try:
+        time.sleep(0.3)
+        peer.episode("a", length=200, intervened_steps=50)
+        peer.episode("a", length=200)
+        peer.status(
+            400,
+            counters={"transport/transitions": 400, "interventions/steps": 50},
+            metrics={"rollout/intervention_rate": 0.125},
+        )
+        path = f"/api/v1/runs/{run_id}"
+        wait_until(lambda: get(admin, f"{path}/episodes")["total"] == 2, 10, "two episodes")
+        wait_until(lambda: get(admin, path)["num_timesteps"] == 400, 10, "the status")
+    finally:
+        peer.close()
+    items = get(admin, f"{path}/episodes")["items"]
+    assert [e["intervened_steps"] for e in items] == [50, 0]
+    rate = get(admin, f"{path}/metrics", names="episode/intervention_rate")["series"]
+    assert rate["episode/intervention_rate"] == [[200.0, 0.25], [400.0, 0.0]]
+    scraped = admin.get("/metrics").text
+    assert f'steady_run_intervened_steps{{run="{run_id}"}} 50.0' in scraped
+    assert f'steady_run_intervention_rate{{run="{run_id}"}} 0.125' in scraped
+    admin.post(f"{path}/stop").raise_for_status()

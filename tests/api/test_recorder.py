@@ -97,7 +97,7 @@ def test_bad_input_is_counted_and_a_refused_batch_loses_only_the_bad_item(
     rec, sessions, telemetry = recorder
     items = [
         episode("a", 0),
-        episode("a", 1, payload=b"\x81\xa1v\x07"),  # not a valid message
+        episode("a", 1, payload=b"\x81\xa1v\x63"),  # schema version 99: not one this api reads
         episode("a", 2, run_id="another-run"),  # names another run
         Inbound("refused", "r", "k", received=time.time()),
         episode("b", 0),

@@ -112,6 +112,7 @@ def _training_reader(app: FastAPI) -> Any:
                     "last_return": sum(returns) / len(returns) if returns else None,
                     "continuity_cost": sum(costs) / len(costs) if costs else None,
                     **{name: counters.get(counter, 0) for name, counter in RUN_COUNTER_FIGURES.items()},
+                    "intervention_rate": (run.status_metrics or {}).get("rollout/intervention_rate"),
                 }
             )
         return figures

@@ -181,6 +181,8 @@ class Episode(Base):
     eval_at_step: Mapped[int | None] = mapped_column(BigInteger)
     cut: Mapped[bool | None] = mapped_column(Boolean)
     """The env did not end the episode (a stop, pause, estop...): kept out of the curves and evaluations."""
+    intervened_steps: Mapped[int | None] = mapped_column(BigInteger)
+    """Steps an intervention source commanded (null: a report older than protocol version 7)."""
     received_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 

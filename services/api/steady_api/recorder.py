@@ -65,6 +65,7 @@ EPISODE_EXTRAS = (
     "weights_timesteps",
     "eval_at_step",
     "cut",
+    "intervened_steps",
 )
 
 
@@ -330,6 +331,7 @@ class Recorder:
             "deterministic": report.deterministic,
             "policy_version": report.policy_version,
             "cut": report.cut,
+            "intervened_steps": report.intervened_steps,
         }
         return ("episode", item.run_id, data)
 

@@ -299,6 +299,11 @@ class EpisodeOut(BaseModel):
         description="True: a stop, pause, estop or the step limit ended the episode, not the env "
         "(kept out of the curves and evaluations); null from an actor older than protocol version 5.",
     )
+    intervened_steps: int | None = Field(
+        default=None,
+        description="Steps of the episode an intervention source (a person, a script) commanded instead "
+        "of the policy; null from an actor older than protocol version 7.",
+    )
     received_at: datetime
 
 

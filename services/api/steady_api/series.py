@@ -4,6 +4,7 @@ Two sources, one naming scheme (`area/name`):
 
 - episode reports (`episodes` table): `episode/return`, `episode/continuity_cost`, `episode/length`,
   `episode/mean_abs_action_diff`, `episode/reward_primary`, `episode/reward_penalty`,
+  `episode/intervention_rate` (intervened steps over the episode's length),
   `actor/achieved_hz`, `actor/jitter_p99_ms` for training episodes at their `run_step`, and `eval/return`,
   `eval/continuity_cost`, `eval/mean_abs_action_diff` for deterministic episodes at their evaluation
   point (`eval_at_step`, else `run_step`);
@@ -40,6 +41,7 @@ EPISODE_SERIES: dict[str, tuple[Any, bool]] = {
     "episode/mean_abs_action_diff": (Episode.mean_abs_action_diff, False),
     "episode/reward_primary": (Episode.reward_primary, False),
     "episode/reward_penalty": (Episode.reward_penalty, False),
+    "episode/intervention_rate": (func.coalesce(Episode.intervened_steps, 0) * 1.0 / Episode.length, False),
     "actor/achieved_hz": (Episode.achieved_hz, False),
     "actor/jitter_p99_ms": (Episode.jitter_p99_ms, False),
     "eval/return": (Episode.episode_return, True),

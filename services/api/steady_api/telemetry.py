@@ -92,6 +92,9 @@ TRAINING_FIGURES = {
     "rejected": "Messages the learner refused (transport/rejected).",
     "rejected_transitions": "Transitions in refused batches (transport/rejected_transitions).",
     "critic_loss_explosions": "Training chunks whose critic loss exploded (health/critic_loss_explosions).",
+    "intervened_steps": "Stored transitions an intervention source commanded (interventions/steps).",
+    "intervention_rate": "Share of the recent training episodes' steps an intervention source commanded "
+    "(rollout/intervention_rate).",
 }
 
 
@@ -119,6 +122,7 @@ RUN_COUNTER_FIGURES = {
     "rejected": "transport/rejected",
     "rejected_transitions": "transport/rejected_transitions",
     "critic_loss_explosions": "health/critic_loss_explosions",
+    "intervened_steps": "interventions/steps",
 }
 """steady_run_* figures read from the learner's counters (the run's latest status)."""
 

@@ -58,6 +58,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SPEC",
         help="Env wrapper for every actor (repeatable).",
     )
+    parser.add_argument(
+        "--intervene",
+        default=None,
+        metavar="MODULE:NAME",
+        help="actor-0 lets this function (obs, step) -> action or None command its robot instead of the "
+        "policy (a scripted person; steady_actor.intervention.experts has some). To type actions "
+        "yourself, run steady-actor --intervene terminal in a terminal of its own.",
+    )
     parser.add_argument("--port", type=int, default=0, help="Loopback port for the learner (0: pick one).")
     parser.add_argument("--torch-threads", type=int, default=1)
     parser.add_argument(
@@ -147,6 +155,8 @@ def actor_command(
         command += ["--wrapper", wrapper]
     if role == "train" and not args.no_spool:
         command += ["--spool-dir", str(spool_dir(run_dir, actor_id))]
+    if role == "train" and index == 0 and args.intervene:
+        command += ["--intervene", args.intervene]
     return command
 
 
@@ -161,6 +171,11 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.actors is not None and args.actors < 1:
         parser.error("--actors must be >= 1")
+    if args.intervene is not None and ":" not in args.intervene:
+        parser.error(
+            f"--intervene {args.intervene!r}: expected MODULE:NAME (the actors' output goes to their logs, "
+            "so type actions with steady-actor --intervene terminal in a terminal of its own)"
+        )
     try:
         params = run_params(args)
     except HyperparamError as error:
@@ -289,6 +304,13 @@ def print_summary(run_dir: Path, interrupted: bool, env_args: str = "--env ENV")
             f"{metrics['rollout/cut_episodes']:.0f} training episode(s) cut short by the stop, a pause or an "
             "estop: kept out of the returns"
         )
+    if counters.get("interventions/steps"):
+        print(
+            f"interventions: {counters['interventions/steps']} stored step(s) commanded instead of the "
+            f"policy; intervention rate {metrics.get('rollout/intervention_rate', 0.0):.1%} of the steps of "
+            f"the recent training episodes (up to 100), "
+            f"{metrics.get('rollout/intervention_rate_last10', 0.0):.1%} of the last 10"
+        )
     for evaluation in learner.get("evaluations", [])[-3:]:
         print(
             f"evaluation at {evaluation['num_timesteps']} steps: return {evaluation['mean_return']:.1f} "
@@ -320,6 +342,11 @@ def print_summary(run_dir: Path, interrupted: bool, env_args: str = "--env ENV")
             f"(acknowledged {actor.get('acked_transitions', 0)}, "
             f"pending {actor.get('pending_transitions', 0)}, dropped {actor.get('dropped_transitions', 0)}), "
             f"dropped batches {actor['dropped_batches']}"
+            + (
+                f", {actor['intervened_steps']} steps commanded by {actor.get('intervention')}"
+                if actor.get("intervened_steps")
+                else ""
+            )
         )
     print(f"checkpoint: {learner['checkpoint']}")
     policies = sorted(

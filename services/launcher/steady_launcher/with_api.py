@@ -103,7 +103,8 @@ def actor_commands(
     for index in range(args.actors):
         name = f"actor-{index}"
         spool = [] if args.no_spool else ["--spool-dir", str(run_dir / "spool" / name)]
-        commands.append((name, spool))
+        person = ["--intervene", args.intervene] if index == 0 and args.intervene else []
+        commands.append((name, spool + person))
     if args.eval_every_steps:
         commands.append(("eval-0", ["--role", "eval", "--actor-id", "eval-0"]))
     base = ["--api-url", url, "--run-id", run_id]

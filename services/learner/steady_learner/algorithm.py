@@ -24,6 +24,9 @@ from steady_shared.protocol.messages import ActorHello, BoxSpace, TransitionBatc
 Count = Callable[[str, int], None]
 """Adds to one of the run's counters (shown in status, saved with checkpoints): `count(name, n)`."""
 
+INTERVENED_COUNTER = "interventions/steps"
+"""Stored transitions an intervention source commanded instead of the policy."""
+
 
 class Algorithm(ABC):
     """One run's learning algorithm, driven by `service.Learner` (docs/architecture.md, "The algorithm

@@ -1,6 +1,8 @@
 """What the learner makes of episode reports: the records on disk, SB3's episode info, and the
 rollout/actor/eval/lead metrics of status messages and the summary. Training returns are over
-complete episodes only (those the env ended); a cut one is counted in `rollout/cut_episodes`."""
+complete episodes only (those the env ended); a cut one is counted in `rollout/cut_episodes`. The
+intervention rate (`rollout/intervention_rate`, HIL-SERL's health figure) is the share of the recent
+training episodes' steps an intervention source commanded, cut episodes included."""
 
 from __future__ import annotations
 
@@ -19,6 +21,11 @@ RECENT_REPORTS = 100
 """Training episodes the rollout/* means are taken over."""
 
 
+def _rate(episodes: deque[tuple[int, int]] | list[tuple[int, int]]) -> float:
+    """Intervened steps over all steps of `episodes` ((intervened, length) pairs)."""
+    return sum(i for i, _ in episodes) / max(sum(n for _, n in episodes), 1)
+
+
 class EpisodeStats:
     """Recent training episodes and the latest evaluation episode, over the run's `EpisodeRecords`."""
 
@@ -32,6 +39,8 @@ class EpisodeStats:
         self._lead_wait_s: dict[str, float] = {}
         """Per actor, the time it has waited for training credit (its latest report's)."""
         self._lead_steps = 0
+        self._intervened: deque[tuple[int, int]] = deque(maxlen=RECENT_REPORTS)
+        """(intervened steps, length) of the recent training episodes, cut ones included."""
 
     def add(self, report: EpisodeReport, model: BaseAlgorithm) -> bool:
         """Record one report (logging a completed evaluation point, feeding SB3's logger and episode
@@ -53,6 +62,7 @@ class EpisodeStats:
             return False
         self._lead_wait_s[report.actor_id] = report.lead_wait_s
         self._lead_steps = max(self._lead_steps, report.lead_steps)
+        self._intervened.append((report.intervened_steps, report.length))
         if report.cut:
             self.cut_episodes += 1
             return True
@@ -68,6 +78,9 @@ class EpisodeStats:
             "lead/actor_wait_s": float(sum(self._lead_wait_s.values())),
             "lead/max_steps": float(self._lead_steps),
         }
+        if self._intervened:
+            metrics["rollout/intervention_rate"] = _rate(self._intervened)
+            metrics["rollout/intervention_rate_last10"] = _rate(list(self._intervened)[-10:])
         if reports:
             metrics["rollout/ep_rew_mean"] = float(np.mean([r.episode_return for r in reports]))
             metrics["rollout/ep_rew_last10"] = float(np.mean([r.episode_return for r in reports[-10:]]))

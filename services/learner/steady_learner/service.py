@@ -36,6 +36,7 @@ from steady_shared.protocol.keys import Keys
 from steady_shared.protocol.messages import (
     CREDIT_VERSION,
     FRESH_COMMANDS_VERSION,
+    INTERVENTION_VERSION,
     Command,
     EpisodeReport,
     HelloReply,
@@ -441,6 +442,8 @@ class Learner:
             fields["max_lead_steps"] = self.settings.max_lead_steps
         if not admission.reason and hello is not None and hello.protocol >= FRESH_COMMANDS_VERSION:
             fields["fresh_commands"] = True  # this run's commands are stamped: refuse unstamped ones
+        if not admission.reason and hello is not None and hello.protocol >= INTERVENTION_VERSION:
+            fields["takes_interventions"] = True  # intervened steps are stored as such
         return HelloReply(
             run_id=self.settings.run_id,
             actor_id=hello.actor_id if hello is not None else "unknown",

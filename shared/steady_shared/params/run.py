@@ -275,6 +275,19 @@ RUN_OPTIONS: tuple[RunOption, ...] = (
         flags={"learner": Flag(), "launcher": Flag()},
     ),
     RunOption(
+        "intervention_ratio",
+        float,
+        0.0,
+        "SAC/TD3: the share of each minibatch drawn from the intervention buffer, which holds the "
+        "transitions a human (or a script) commanded, as HIL-SERL and RLPD sample (0.5: half and "
+        "half); they are in the replay buffer too. 0: one replay buffer. PPO/A2C leave intervened "
+        "steps out of their losses whatever this is (docs/interventions.md).",
+        low=0,
+        high=1,
+        api="intervention_ratio",
+        flags={"learner": Flag(), "launcher": Flag()},
+    ),
+    RunOption(
         "sync_timeout_s",
         float,
         60.0,

@@ -229,6 +229,7 @@ def test_normalized_applies_obs_and_reward_changes() -> None:
             terminated=np.zeros(N_STEPS, bool),
             truncated=np.zeros(N_STEPS, bool),
             episode_start=True,
+            intervened=np.zeros(N_STEPS, bool),
         )
         for k in range(2)
     ]
@@ -257,6 +258,7 @@ def test_stack_round_refuses_empty_and_ragged() -> None:
         terminated=np.zeros(2, bool),
         truncated=np.zeros(2, bool),
         episode_start=True,
+        intervened=np.zeros(2, bool),
     )
     long = Fragment(**{**short.__dict__, "rewards": np.zeros(3, np.float32)})
     with pytest.raises(ValueError, match="equally long"):
@@ -378,6 +380,7 @@ def test_normalized_buffer_equals_vecnormalize_with_stats_frozen_per_round(env_n
                 truncated=np.stack([r["truncated"][k] for r in rows]),
                 episode_start=version == 0
                 or bool(raw.steps[-N_STEPS - 1]["terminated"][k] or raw.steps[-N_STEPS - 1]["truncated"][k]),
+                intervened=np.zeros(N_STEPS, bool),
             )
             for k in range(N_ENVS)
         ]

@@ -24,6 +24,9 @@
       { label: "train", name: "episode/continuity_cost", color: "#2b8a3e" },
       { label: "eval", name: "eval/continuity_cost", color: "#ae3ec9", dashed: true },
     ],
+    intervention: [
+      { label: "train", name: "episode/intervention_rate", color: "#e8590c" },
+    ],
   };
   const METRIC_NAMES = Object.values(CHARTS).flat().map((c) => c.name);
   // The update-to-data ratio against the schedule's, the actors' lead and wait (SAC), the training
@@ -32,6 +35,7 @@
   const UPDATE_NAMES = [
     "train/updates_per_step", "train/scheduled_updates_per_step", "learner/owed_updates",
     "lead/max_lead_steps", "lead/max_steps", "lead/actor_wait_s", "rollout/cut_episodes",
+    "rollout/intervention_rate", "rollout/intervention_rate_last10", "interventions/steps",
     "rollout/rounds", "rollout/stragglers", "rollout/stale", "rollout/incomplete", "rollout/oversized",
     "rollout/surplus", "rollout/refused",
     "rollout/last_round_workers", "rollout/last_round_stragglers", "rollout/last_round_wait_s",
@@ -391,7 +395,9 @@
         return `state: ${d.previous || "new"} \u2192 ${d.state}${d.detail ? ` (${d.detail})` : ""}`;
       case "episode":
         return `${d.deterministic ? "eval episode" : "episode"}: ${d.actor_id} #${d.episode}, return ` +
-          `${num(d.episode_return)}, continuity cost ${num(d.continuity_cost)}, at step ${show(d.run_step)}`;
+          `${num(d.episode_return)}, continuity cost ${num(d.continuity_cost)}` +
+          `${d.intervened_steps ? `, ${d.intervened_steps} of ${d.length} steps intervened` : ""}` +
+          `, at step ${show(d.run_step)}`;
       case "worker":
         if ("online" in d) return `worker: ${d.actor_id} (slot ${d.slot}) ${d.online ? "online" : "offline"}`;
         return `worker: ${d.actor_id} (slot ${d.slot}) noise seed ${show(d.noise_seed)}`;
@@ -654,6 +660,7 @@
   function init() {
     charts.return = new SteadyCharts.LineChart($("chart-return"), { emptyText: "no episodes yet" });
     charts.continuity = new SteadyCharts.LineChart($("chart-continuity"), { emptyText: "no episodes yet" });
+    charts.intervention = new SteadyCharts.LineChart($("chart-intervention"), { emptyText: "no episodes yet" });
     $("token-input").value = state.token;
     $("token-form").addEventListener("submit", (event) => {
       event.preventDefault();

@@ -42,7 +42,7 @@ from steady_shared.params.on_policy import A2CParams, PPOParams
 from steady_shared.protocol.messages import BoxSpace, TransitionBatch
 
 from steady_learner import checkpoint
-from steady_learner.algorithm import Algorithm
+from steady_learner.algorithm import INTERVENED_COUNTER, Algorithm
 from steady_learner.common.params import sb3_kwargs
 from steady_learner.common.running_normalization import RunningNormalization
 from steady_learner.common.sb3_setup import prepare_model
@@ -50,6 +50,7 @@ from steady_learner.common.spaces import spaces_env
 from steady_learner.on_policy.export import export_actor_critic
 from steady_learner.on_policy.fragments import FragmentCollector, Round
 from steady_learner.on_policy.guard import OnPolicyGuard
+from steady_learner.on_policy.policy_steps import policy_steps
 from steady_learner.on_policy.rollout_buffer import fill_rollout_buffer, normalize_round, stack_round
 from steady_learner.settings import LearnerSettings
 
@@ -272,7 +273,13 @@ class OnPolicyAlgorithm(Algorithm):
         self._num_timesteps += arrays.n_steps * arrays.n_envs
         model.num_timesteps = self._num_timesteps
         model._update_current_progress_remaining(self._num_timesteps, self.params.n_timesteps)
-        finite = guard.train()
+        if intervened := int(np.count_nonzero(arrays.intervened)):
+            self.count(INTERVENED_COUNTER, intervened)
+        if policy_steps(model.rollout_buffer):
+            finite = guard.train()
+        else:  # a person commanded every step: nothing of the policy's to train on, the round goes on
+            log.warning("round %d: every step was intervened, nothing to train on", self._rounds + 1)
+            finite = True
         self._rounds += 1
         self._incarnations.update({f.actor_id: f.incarnation for f in taken.fragments})
         self._record_metrics(taken, finite)

@@ -85,6 +85,8 @@ class Fragment:
     truncated: np.ndarray
     episode_start: bool
     """Whether the first transition starts an episode (SB3's ``episode_starts`` of its first step)."""
+    intervened: np.ndarray
+    """``[rollout_steps]`` bool: the steps an intervention source commanded."""
 
     @property
     def size(self) -> int:
@@ -350,4 +352,5 @@ def _join(actor: str, version: int, fragment: _Open) -> Fragment:
         terminated=np.concatenate([b.terminated for b in batches]),
         truncated=np.concatenate([b.truncated for b in batches]),
         episode_start=fragment.episode_start,
+        intervened=np.concatenate([b.intervened_mask for b in batches]),
     )

@@ -9,7 +9,9 @@ actions (weights version v, nothing trained since it was published) this stores 
 - ``episode_starts[0]`` the fragment's flag, ``episode_starts[t] = done[t-1]`` after it;
 - time-limit bootstrap: ``rewards[t] += gamma * V(next_obs[t])`` where truncated and not terminated
   (``next_obs`` is then the terminal observation, as SB3's ``infos["terminal_observation"]``);
-- ``compute_returns_and_advantage(V(next_obs[-1]), done[-1])``.
+- ``compute_returns_and_advantage(V(next_obs[-1]), done[-1])``;
+- intervened steps stay in the returns and advantages and are left out of the losses
+  (`policy_steps.py`).
 
 With ``normalize``, `normalize_round` first normalizes the round's observations with the frozen
 statistics of v (those its workers acted on) and its rewards with the running return statistics, then
@@ -29,6 +31,7 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 
 from steady_learner.common.running_normalization import RunningNormalization
 from steady_learner.on_policy.fragments import Fragment
+from steady_learner.on_policy.policy_steps import keep_policy_steps
 
 __all__ = ["RoundArrays", "fill_rollout_buffer", "normalize_round", "normalized", "stack_round"]
 
@@ -45,6 +48,8 @@ class RoundArrays:
     truncated: np.ndarray
     episode_start: np.ndarray
     """``[K]`` bool: whether each fragment's first step starts an episode."""
+    intervened: np.ndarray
+    """``[n_steps, K]`` bool: steps an intervention source commanded (left out of the losses)."""
 
     @property
     def dones(self) -> np.ndarray:
@@ -78,6 +83,7 @@ def stack_round(fragments: Sequence[Fragment]) -> RoundArrays:
         terminated=column("terminated").astype(bool, copy=False),
         truncated=column("truncated").astype(bool, copy=False),
         episode_start=np.array([f.episode_start for f in fragments], dtype=bool),
+        intervened=column("intervened").astype(bool, copy=False),
     )
 
 
@@ -167,4 +173,4 @@ def fill_rollout_buffer(model: OnPolicyAlgorithm, arrays: RoundArrays) -> Rollou
     buffer.full = True
     last_values = th.as_tensor(next_nk[-1], device=model.device)
     buffer.compute_returns_and_advantage(last_values=last_values, dones=arrays.dones[-1])
-    return buffer
+    return keep_policy_steps(buffer, arrays.intervened)

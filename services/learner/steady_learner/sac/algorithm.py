@@ -18,7 +18,7 @@ from steady_shared.protocol.messages import BoxSpace, TransitionBatch
 from steady_shared.ratelog import RateLimitedLog
 
 from steady_learner import checkpoint
-from steady_learner.algorithm import Algorithm
+from steady_learner.algorithm import INTERVENED_COUNTER, Algorithm
 from steady_learner.common.running_normalization import RunningNormalization, from_spec
 from steady_learner.common.sb3_setup import prepare_model
 from steady_learner.sac.episode_steps import EpisodeSteps
@@ -26,6 +26,7 @@ from steady_learner.sac.export import export_actor
 from steady_learner.sac.guard import TrainingGuard
 from steady_learner.sac.health import COUNTER as HEALTH_COUNTER
 from steady_learner.sac.health import EXPLOSION_FACTOR, CriticLossWatch
+from steady_learner.sac.intervention_buffer import MixedReplayBuffer, with_interventions
 from steady_learner.sac.model import build_sac, load_sac, model_spaces
 from steady_learner.sac.replay_buffer import extend, scale_actions
 from steady_learner.sac.schedule import UpdateSchedule
@@ -116,8 +117,16 @@ class SACAlgorithm(Algorithm):
         assert isinstance(self._model, SAC)
         return export_actor(self._model)
 
+    def _mix_interventions(self, model: SAC | TD3) -> None:
+        """Give `model` an intervention buffer sampled at the run's ratio (kept by one restored)."""
+        buffer = model.replay_buffer
+        ratio = self.settings.intervention_ratio
+        if buffer is not None and (ratio > 0 or isinstance(buffer, MixedReplayBuffer)):
+            model.replay_buffer = with_interventions(buffer, ratio)
+
     def build(self, observation_space: BoxSpace, action_space: BoxSpace) -> None:
         self._model = self._new_model(observation_space, action_space)
+        self._mix_interventions(self._model)
         self._action_space = action_space
         self._normalization = from_spec(self.params.normalize, observation_space.shape)
         if self._normalization is not None:
@@ -143,6 +152,7 @@ class SACAlgorithm(Algorithm):
     ) -> None:
         model = self._load_model(directory / checkpoint.MODEL, observation_space, action_space)
         checkpoint.restore_buffer(directory, model)
+        self._mix_interventions(model)
         self._num_timesteps = num_timesteps
         model.num_timesteps = num_timesteps
         self.schedule.owed = float(state.get("owed_updates", 0.0))
@@ -179,15 +189,18 @@ class SACAlgorithm(Algorithm):
             return 0
         low, high = space.low, space.high
         episode_lengths = self._episode_steps.lengths(batch, take)
+        buffer_actions = scale_actions(batch.actions[:take], low, high)
         extend(
             model.replay_buffer,  # type: ignore[arg-type]
             batch.observations[:take],
             batch.next_observations[:take],
-            scale_actions(batch.actions[:take], low, high),
+            buffer_actions,
             batch.rewards[:take],
             batch.terminated[:take],
             batch.truncated[:take],
         )
+        if batch.intervened is not None:
+            self._add_interventions(model, batch, take, buffer_actions)
         if self._normalization is not None:  # the statistics of exactly the (raw) rows stored
             self._normalization.add_transitions(
                 batch.actor_id,
@@ -214,6 +227,27 @@ class SACAlgorithm(Algorithm):
             self._open_steps = 0
             self._episode_pending_publish = True
         return take
+
+    def _add_interventions(
+        self, model: SAC | TD3, batch: TransitionBatch, take: int, buffer_actions: np.ndarray
+    ) -> None:
+        """Count the batch's intervened rows among the `take` stored, and copy them to the
+        intervention buffer when the run has one."""
+        rows = np.flatnonzero(batch.intervened_mask[:take])
+        if not rows.size:
+            return
+        self.count(INTERVENED_COUNTER, int(rows.size))
+        buffer = model.replay_buffer
+        if isinstance(buffer, MixedReplayBuffer):
+            extend(
+                buffer.interventions,
+                batch.observations[rows],
+                batch.next_observations[rows],
+                buffer_actions[rows],
+                batch.rewards[rows],
+                batch.terminated[rows],
+                batch.truncated[rows],
+            )
 
     def train(self, now: float) -> bool:
         """Up to `train_chunk` of the gradient steps owed, through the guard."""
