@@ -192,7 +192,7 @@ CHANGED = {
     "control_hz": 25.0,
     "sync_at_reset": True,
     "max_lead_steps": 64,
-    "intervention_ratio": 0.5,
+    "demo_ratio": 0.5,
     "sync_timeout_s": 12.5,
     "rollout_timeout_s": 2.5,
     "min_workers": 2,

@@ -233,8 +233,8 @@ def test_the_api_catches_up_after_a_restart(tmp_path: Path, database_url: str) -
 
 
 def test_interventions_are_recorded_charted_and_scraped(api: ApiServer, admin: httpx.Client) -> None:
-    run_id = make_run(admin, name="interventions", intervention_ratio=0.5)["id"]
-    assert get(admin, f"/api/v1/runs/{run_id}")["spec"]["intervention_ratio"] == 0.5
+    run_id = make_run(admin, name="interventions", demo_ratio=0.5)["id"]
+    assert get(admin, f"/api/v1/runs/{run_id}")["spec"]["demo_ratio"] == 0.5
     admin.post(f"/api/v1/runs/{run_id}/start").raise_for_status()
     peer = ZenohPeer(api, run_id)
     try:

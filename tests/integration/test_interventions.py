@@ -19,7 +19,7 @@ def test_sac_stores_every_intervened_step_and_samples_its_buffer(
     processes: Processes, tmp_path: Path
 ) -> None:
     run_dir = tmp_path / "run"
-    learner = processes.learner(run_dir, "-p", "n_timesteps=800", "--intervention-ratio", "0.5")
+    learner = processes.learner(run_dir, "-p", "n_timesteps=800", "--demo-ratio", "0.5")
     actor = processes.actor("a0", "--seed", "3", "--max-steps", "800", "--intervene", CATCH)
     assert wait_exit(learner, 120) == 0
     assert wait_exit(actor, 30) == 0
@@ -39,8 +39,8 @@ def test_sac_stores_every_intervened_step_and_samples_its_buffer(
     assert 0 < rate < 1
     with (run_dir / "checkpoint" / "replay_buffer.pkl").open("rb") as handle:
         buffer = pickle.load(handle)
-    assert buffer.intervention_ratio == 0.5
-    assert buffer.interventions.size() == sent["intervened_steps"]
+    assert buffer.demo_ratio == 0.5
+    assert buffer.demos.size() == sent["intervened_steps"]
     assert buffer.size() == 800
 
 

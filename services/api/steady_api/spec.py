@@ -334,7 +334,7 @@ class RunSpec(_Model):
     train_mode: TrainMode = _run_field("train_mode")
     sync_at_reset: bool = _run_field("sync_at_reset")
     max_lead_steps: int = _run_field("max_lead_steps")
-    intervention_ratio: float = _run_field("intervention_ratio")
+    demo_ratio: float = _run_field("demo_ratio")
     eval: EvalSpec = Field(default_factory=EvalSpec)
     checkpoint_every_steps: int | None = _run_field("checkpoint_every_steps")
 

@@ -63,8 +63,8 @@ class LearnerSettings:
     """Gradient steps per `train()` call, so ingest and publishing interleave with training."""
     max_lead_steps: int = MAX_LEAD_STEPS
     """SAC: each actor's own env steps beyond those trained on and published (`Credit`); 0: no limit."""
-    intervention_ratio: float = 0.0
-    """SAC/TD3: share of each minibatch sampled from the intervention buffer (0: none)."""
+    demo_ratio: float = 0.0
+    """SAC/TD3: share of each minibatch sampled from the demonstration buffer (0: none)."""
     checkpoint_every_steps: int = 10_000
     """Checkpoint model + replay buffer every this many accepted env steps (and at the end)."""
     log_every_s: float = 5.0
@@ -152,8 +152,8 @@ class LearnerSettings:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.final_eval_episodes < 0:
             raise ValueError(f"final_eval_episodes must be >= 0 (0: none), got {self.final_eval_episodes}")
-        if not 0.0 <= self.intervention_ratio <= 1.0:
-            raise ValueError(f"intervention_ratio must be in [0, 1], got {self.intervention_ratio}")
+        if not 0.0 <= self.demo_ratio <= 1.0:
+            raise ValueError(f"demo_ratio must be in [0, 1], got {self.demo_ratio}")
         if self.max_lead_steps < 0:
             raise ValueError(f"max_lead_steps must be >= 0 (0: no limit), got {self.max_lead_steps}")
         if self.max_spilled_batches < 0:
@@ -309,7 +309,7 @@ def settings_from_args(args: argparse.Namespace) -> LearnerSettings:
         publish_every_s=args.publish_every_s,
         train_chunk=args.train_chunk,
         max_lead_steps=args.max_lead_steps,
-        intervention_ratio=args.intervention_ratio,
+        demo_ratio=args.demo_ratio,
         checkpoint_every_steps=args.checkpoint_every_steps,
         log_every_s=args.log_every_s,
         seed=args.seed,

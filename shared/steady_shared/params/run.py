@@ -275,16 +275,17 @@ RUN_OPTIONS: tuple[RunOption, ...] = (
         flags={"learner": Flag(), "launcher": Flag()},
     ),
     RunOption(
-        "intervention_ratio",
+        "demo_ratio",
         float,
         0.0,
-        "SAC/TD3: the share of each minibatch drawn from the intervention buffer, which holds the "
-        "transitions a human (or a script) commanded, as HIL-SERL and RLPD sample (0.5: half and "
-        "half); they are in the replay buffer too. 0: one replay buffer. PPO/A2C leave intervened "
-        "steps out of their losses whatever this is (docs/interventions.md).",
+        "SAC/TD3: the share of each minibatch drawn from the demonstration buffer, which holds the "
+        "run's demonstrations (demos) and the transitions a human (or a script) commanded, as "
+        "HIL-SERL and RLPD sample (0.5: half and half); both are in the replay buffer too. 0: one "
+        "replay buffer. PPO/A2C leave intervened steps out of their losses whatever this is "
+        "(docs/interventions.md).",
         low=0,
         high=1,
-        api="intervention_ratio",
+        api="demo_ratio",
         flags={"learner": Flag(), "launcher": Flag()},
     ),
     RunOption(

@@ -21,12 +21,12 @@ from steady_learner import checkpoint
 from steady_learner.algorithm import INTERVENED_COUNTER, Algorithm
 from steady_learner.common.running_normalization import RunningNormalization, from_spec
 from steady_learner.common.sb3_setup import prepare_model
+from steady_learner.sac.demo_buffer import MixedReplayBuffer, with_demos
 from steady_learner.sac.episode_steps import EpisodeSteps
 from steady_learner.sac.export import export_actor
 from steady_learner.sac.guard import TrainingGuard
 from steady_learner.sac.health import COUNTER as HEALTH_COUNTER
 from steady_learner.sac.health import EXPLOSION_FACTOR, CriticLossWatch
-from steady_learner.sac.intervention_buffer import MixedReplayBuffer, with_interventions
 from steady_learner.sac.model import build_sac, load_sac, model_spaces
 from steady_learner.sac.replay_buffer import extend, scale_actions
 from steady_learner.sac.schedule import UpdateSchedule
@@ -117,16 +117,16 @@ class SACAlgorithm(Algorithm):
         assert isinstance(self._model, SAC)
         return export_actor(self._model)
 
-    def _mix_interventions(self, model: SAC | TD3) -> None:
-        """Give `model` an intervention buffer sampled at the run's ratio (kept by one restored)."""
+    def _mix_demos(self, model: SAC | TD3) -> None:
+        """Give `model` a demonstration buffer sampled at the run's ratio (kept by one restored)."""
         buffer = model.replay_buffer
-        ratio = self.settings.intervention_ratio
+        ratio = self.settings.demo_ratio
         if buffer is not None and (ratio > 0 or isinstance(buffer, MixedReplayBuffer)):
-            model.replay_buffer = with_interventions(buffer, ratio)
+            model.replay_buffer = with_demos(buffer, ratio)
 
     def build(self, observation_space: BoxSpace, action_space: BoxSpace) -> None:
         self._model = self._new_model(observation_space, action_space)
-        self._mix_interventions(self._model)
+        self._mix_demos(self._model)
         self._action_space = action_space
         self._normalization = from_spec(self.params.normalize, observation_space.shape)
         if self._normalization is not None:
@@ -152,7 +152,7 @@ class SACAlgorithm(Algorithm):
     ) -> None:
         model = self._load_model(directory / checkpoint.MODEL, observation_space, action_space)
         checkpoint.restore_buffer(directory, model)
-        self._mix_interventions(model)
+        self._mix_demos(model)
         self._num_timesteps = num_timesteps
         model.num_timesteps = num_timesteps
         self.schedule.owed = float(state.get("owed_updates", 0.0))
@@ -232,7 +232,7 @@ class SACAlgorithm(Algorithm):
         self, model: SAC | TD3, batch: TransitionBatch, take: int, buffer_actions: np.ndarray
     ) -> None:
         """Count the batch's intervened rows among the `take` stored, and copy them to the
-        intervention buffer when the run has one."""
+        demonstration buffer when the run has one."""
         rows = np.flatnonzero(batch.intervened_mask[:take])
         if not rows.size:
             return
@@ -240,7 +240,7 @@ class SACAlgorithm(Algorithm):
         buffer = model.replay_buffer
         if isinstance(buffer, MixedReplayBuffer):
             extend(
-                buffer.interventions,
+                buffer.demos,
                 batch.observations[rows],
                 batch.next_observations[rows],
                 buffer_actions[rows],

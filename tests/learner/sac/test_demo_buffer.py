@@ -1,4 +1,4 @@
-"""The intervention buffer: each minibatch holds the stated share of intervened transitions once any
+"""The demonstration buffer: each minibatch holds the stated share of intervened transitions once any
 exist, the replay buffer keeps every transition, and a pickle (the checkpoint) keeps both."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3.common.buffers import ReplayBuffer
-from steady_learner.sac.intervention_buffer import MixedReplayBuffer, with_interventions
+from steady_learner.sac.demo_buffer import MixedReplayBuffer, with_demos
 from steady_learner.sac.replay_buffer import extend
 
 OBS = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
@@ -31,11 +31,11 @@ def rows(first: float, n: int) -> tuple[np.ndarray, ...]:
 
 @pytest.mark.parametrize(("ratio", "expected"), [(0.5, 16), (0.25, 8), (1.0, 32), (0.0, 0)])
 def test_each_minibatch_holds_the_stated_share(ratio: float, expected: int) -> None:
-    buffer = with_interventions(ReplayBuffer(1000, OBS, ACT), ratio)
+    buffer = with_demos(ReplayBuffer(1000, OBS, ACT), ratio)
     assert isinstance(buffer, MixedReplayBuffer)
     extend(buffer, *rows(0, 200))
     assert (buffer.sample(32).observations[:, 0] < 200).all()  # nothing intervened yet: replay only
-    extend(buffer.interventions, *rows(1000, 10))
+    extend(buffer.demos, *rows(1000, 10))
     for _ in range(20):
         sample = buffer.sample(32)
         assert sample.observations.shape == (32, 2) and sample.rewards.shape == (32, 1)
@@ -45,20 +45,20 @@ def test_each_minibatch_holds_the_stated_share(ratio: float, expected: int) -> N
 
 
 def test_the_pickle_keeps_both_buffers_and_a_new_ratio_keeps_the_interventions() -> None:
-    buffer = with_interventions(ReplayBuffer(100, OBS, ACT), 0.5)
+    buffer = with_demos(ReplayBuffer(100, OBS, ACT), 0.5)
     extend(buffer, *rows(0, 30))
-    extend(buffer.interventions, *rows(1000, 7))
+    extend(buffer.demos, *rows(1000, 7))
     back = pickle.loads(pickle.dumps(buffer))
-    assert back.size() == 30 and back.interventions.size() == 7 and back.intervention_ratio == 0.5
-    again = with_interventions(back, 0.0)
-    assert again is back and again.intervention_ratio == 0.0 and again.interventions.size() == 7
+    assert back.size() == 30 and back.demos.size() == 7 and back.demo_ratio == 0.5
+    again = with_demos(back, 0.0)
+    assert again is back and again.demo_ratio == 0.0 and again.demos.size() == 7
     assert (again.sample(64).observations[:, 0] < 1000).all()
-    with pytest.raises(ValueError, match="intervention_ratio"):
-        with_interventions(back, 1.5)
+    with pytest.raises(ValueError, match="demo_ratio"):
+        with_demos(back, 1.5)
 
 
 def test_wrapping_copies_nothing() -> None:
     plain = ReplayBuffer(50, OBS, ACT)
     extend(plain, *rows(0, 5))
-    mixed = with_interventions(plain, 0.5)
+    mixed = with_demos(plain, 0.5)
     assert mixed.observations is plain.observations and mixed.size() == 5 and mixed.pos == plain.pos
