@@ -39,8 +39,8 @@ def test_each_minibatch_holds_the_stated_share(ratio: float, expected: int) -> N
     for _ in range(20):
         sample = buffer.sample(32)
         assert sample.observations.shape == (32, 2) and sample.rewards.shape == (32, 1)
-        from_interventions = int((sample.observations[:, 0] >= 1000).sum())
-        assert from_interventions == expected
+        from_demos = int((sample.observations[:, 0] >= 1000).sum())
+        assert from_demos == expected
         np.testing.assert_array_equal(sample.next_observations.numpy(), sample.observations.numpy() + 0.5)
 
 

@@ -22,19 +22,19 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 class MixedReplayBuffer(ReplayBuffer):
     """SB3's replay buffer, with a demonstration buffer sampled at ``demo_ratio``."""
 
-    interventions: ReplayBuffer
+    demos: ReplayBuffer
     demo_ratio: float
 
     def sample(self, batch_size: int, env: Any = None) -> ReplayBufferSamples:
         """``round(ratio * batch_size)`` rows from the demonstration buffer (none while it is empty),
         the rest from the replay buffer (in that order: replay rows first)."""
-        from_interventions = round(self.demo_ratio * batch_size) if self.demos.size() > 0 else 0
-        if from_interventions == 0:
+        from_demos = round(self.demo_ratio * batch_size) if self.demos.size() > 0 else 0
+        if from_demos == 0:
             return super().sample(batch_size, env=env)
-        if from_interventions >= batch_size or self.size() == 0:
+        if from_demos >= batch_size or self.size() == 0:
             return self.demos.sample(batch_size, env=env)
-        replay = super().sample(batch_size - from_interventions, env=env)
-        extra = self.demos.sample(from_interventions, env=env)
+        replay = super().sample(batch_size - from_demos, env=env)
+        extra = self.demos.sample(from_demos, env=env)
         joined: list[Any] = [
             None if a is None or b is None else th.cat((a, b)) for a, b in zip(replay, extra, strict=True)
         ]
