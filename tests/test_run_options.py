@@ -50,7 +50,7 @@ OWN: dict[str, set[str]] = {
         *("--inbox-queue-batches", "--max-spilled-batches", "--channel-bytes", "--wal-fsync"),
         *("--no-resume", "--keep-running", "--drain-timeout-s", "--exploration", "-e"),
         *("--exploration-param", "--final-eval-timeout-s", "--spaces", "--observation-slack"),
-        *("--reward-scale-factor", *ZENOH),
+        *("--reward-scale-factor", "--demos", *ZENOH),
     },
     "actor": {
         *("-h", "--help", "--run-id", "--actor-id", "--env", "--env-kwargs", "--wrapper", "--env-import"),
@@ -59,12 +59,13 @@ OWN: dict[str, set[str]] = {
         *("--swap-at", "--sde-sample-freq", "--max-steps", "--max-episodes", "--eval-episodes"),
         *("--eval-every-steps", "--eval-between-episodes", "--hello-timeout-s", "--rt-priority", "--cpu"),
         *("--summary-file", "--api-url", "--token", "--token-file", "--allow-env", "--allow-import"),
-        *("--allow-wrapper", "--allow-file", "--api-ca", "--intervene", *ZENOH),
+        *("--allow-wrapper", "--allow-file", "--api-ca", "--intervene", "--record", *ZENOH),
     },
     "launcher": {
         *("-h", "--help", "--env", "--run-id", "--runs-dir", "--hyperparams", "--hyperparams-entry"),
         *("-p", "--param", "--exploration", "-e", "--exploration-param", "--wrapper", "--port"),
         *("--torch-threads", "--no-spool", "--quiet", "--api", "--api-port", "--keep-api", "--intervene"),
+        *("--demos", "--record"),
     },
     "cli": {
         *("-h", "--help", "--api-url", "--token", "--timeout", "--json", "--name", "--env", "-p"),
@@ -80,6 +81,7 @@ API_OWN = {
     "env_imports",
     "wrappers",
     "spaces",
+    "demos",
     "hyperparams",
     "exploration",
 }

@@ -38,6 +38,7 @@ from steady_actor.envs.build import make_env
 from steady_actor.envs.errors import EnvSpecError
 from steady_actor.intervention.source import InterventionSource, make_source
 from steady_actor.intervention.source import close as close_source
+from steady_actor.recorder import EpisodeRecorder
 from steady_actor.transport.link import ActorLink, HelloRefused, StoppedWaiting
 from steady_actor.transport.spool_dir import SpoolError
 
@@ -149,6 +150,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="Let a human (or a script) command the robot instead of the policy: 'terminal' (type actions "
         "on standard input) or MODULE:NAME of a function (obs, step) -> action or None "
         "(docs/interventions.md).",
+    )
+    parser.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="Write every episode to a Minari dataset in DIR (appended to when it exists): observations, "
+        "actions, rewards, terminations and the intervened steps (the [record] extra).",
     )
     add_run_arguments(parser, "actor")
     add_registration_arguments(parser)
@@ -349,13 +358,14 @@ def main(argv: list[str] | None = None) -> int:
         env = make_env(args.env, kwargs=env_kwargs, wrappers=args.wrapper, imports=args.env_import)
         box: Any = env.action_space  # a Box: make_env refuses any other action space
         intervention = make_source(args.intervene, box.low, box.high) if args.intervene else None
+        recorder = EpisodeRecorder(args.record, env, args.actor_id) if args.record else None
     except (ValueError, EnvSpecError) as error:
         if join is not None:  # the api assigned what this robot cannot run: the run must hear why
             join.report_refusal(args.actor_id, f"this robot cannot run its assignment: {error}")
         parser.error(str(error))
     stop = stop_event()
     try:
-        summary = run_actor(args, env, loop_settings, zenoh_settings, stop, intervention)
+        summary = run_actor(args, env, loop_settings, zenoh_settings, stop, intervention, recorder)
     except HelloRefused as error:
         log.error("the learner refused this actor: %s", error)
         return 2
@@ -374,7 +384,11 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if intervention is not None:
             close_source(intervention)
+        if recorder is not None:
+            recorder.close()
         env.close()
+    if recorder is not None:
+        summary.update(recorded_episodes=recorder.episodes_written, record_errors=recorder.write_errors)
     if args.summary_file:
         args.summary_file.write_text(json.dumps(summary, indent=2))
     return 0
@@ -387,6 +401,7 @@ def run_actor(
     zenoh_settings: Any,
     stop: threading.Event,
     intervention: InterventionSource | None = None,
+    recorder: EpisodeRecorder | None = None,
 ) -> dict[str, Any]:
     obs_space, act_space = env.observation_space, env.action_space
     hello = ActorHello(
@@ -427,9 +442,9 @@ def run_actor(
             loop: ControlLoop | RolloutLoop
             try:
                 if reply.algorithm in ON_POLICY_ALGORITHMS:
-                    loop = RolloutLoop(env, link, reply, loop_settings, stop, intervention)
+                    loop = RolloutLoop(env, link, reply, loop_settings, stop, intervention, recorder)
                 else:
-                    loop = ControlLoop(env, link, reply, loop_settings, stop, intervention)
+                    loop = ControlLoop(env, link, reply, loop_settings, stop, intervention, recorder)
             except ValueError as error:
                 if reply.algorithm in ON_POLICY_ALGORITHMS:
                     raise HelloRefused(f"cannot join this {reply.algorithm} run: {error}") from None

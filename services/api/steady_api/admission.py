@@ -22,6 +22,7 @@ from steady_actor.allowlist import AssignmentRefused, check_env_kwargs, env_refu
 from steady_actor.envs.build import implicit_imports
 from steady_actor.envs.errors import EnvSpecError
 from steady_actor.envs.wrappers import parse_wrapper_spec
+from steady_shared.params.run import ON_POLICY
 
 from steady_api.schemas import SAFE_ID
 from steady_api.settings import ApiSettings
@@ -80,7 +81,35 @@ def refusals(spec: RunSpec, settings: ApiSettings) -> list[dict[str, Any]]:
                     wrapper,
                 )
             )
+    if spec.demos is not None:
+        if spec.algorithm in ON_POLICY:
+            errors.append(
+                _error(
+                    ("demos",),
+                    f"{spec.algorithm} learns on-policy: demonstrations need sac or td3",
+                    spec.demos,
+                )
+            )
+        elif demos_folder(settings, spec.demos) is None:
+            errors.append(
+                _error(
+                    ("demos",),
+                    f"no Minari dataset {spec.demos!r} in the api's demos folder {settings.demos_dir} "
+                    "(a folder holding data/metadata.json; STEADY_DEMOS_DIR)",
+                    spec.demos,
+                )
+            )
     return errors
+
+
+def demos_folder(settings: ApiSettings, name: str) -> Path | None:
+    """The dataset folder `name` names inside demos_dir, or None when there is no dataset there (or
+    the name would climb out of it)."""
+    root = settings.demos_dir.resolve()
+    folder = (root / name).resolve()
+    if root not in folder.parents or not (folder / "data" / "metadata.json").is_file():
+        return None
+    return folder
 
 
 def unregistered_env(env: str, env_imports: list[str]) -> str | None:

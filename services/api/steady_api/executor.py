@@ -146,6 +146,8 @@ def learner_argv(
             argv += ["-p", f"sde_sample_freq={spec.exploration_strategy().sample_freq}"]
     if spec.spaces is not None:
         argv += ["--spaces", RunSpaces.parse(spec.spaces).dumps()]
+    if spec.demos is not None:  # checked at create; gone since, the learner says so and the run fails
+        argv += ["--demos", str(settings.demos_dir.resolve() / spec.demos)]
     argv += ["--exploration", spec.exploration_name]
     for key, param in spec.exploration.params.items():
         argv += ["-e", f"{key}={yaml_value(param)}"]

@@ -37,6 +37,9 @@ class ApiSettings(BaseSettings):
     """Run `alembic upgrade head` when the app starts (else run `steady-api migrate` first)."""
     runs_dir: Path = Path("runs")
     """Each run's learner writes runs_dir/RUN_ID (checkpoints, logs, summary)."""
+    demos_dir: Path = Path("demos")
+    """The demonstrations a run spec may name (`demos`): Minari datasets, each a folder here
+    (`steady-actor --record` writes them; copy or link Minari's own from ~/.minari/datasets)."""
     max_body_bytes: int = Field(default=1024 * 1024, ge=1024)
     """Request bodies larger than this are refused with 413."""
 

@@ -72,6 +72,9 @@ API_REFUSED = RUN_SPEC_REFUSED
 
 MAX_SPACES_CHARS = 64_000
 """A run's declared spaces travel on the learner's command line: at most this much JSON."""
+DEMOS_PATTERN = r"^[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)*$"
+"""A demonstrations name: a relative path of id-syntax parts (Minari's `namespace/name-v0` too); the
+validator also refuses `.` and `..` as a part."""
 NO_NUL = r"^[^\x00]*$"
 """Free text the database stores or searches for: anything but NUL, which PostgreSQL's text types
 cannot hold (refused on every backend alike)."""
@@ -313,6 +316,15 @@ class RunSpec(_Model):
         '("inf" / "-inf" for unbounded observation elements). A robot that announces other spaces is '
         "refused. Left out: the first robot the learner accepts fixes them.",
     )
+    demos: str | None = Field(
+        default=None,
+        max_length=200,
+        pattern=DEMOS_PATTERN,
+        description="SAC/TD3: a Minari dataset the run learns from too, named by its folder in the api's "
+        "demos folder (STEADY_DEMOS_DIR; steady-actor --record writes them): its transitions go into the "
+        "replay buffer, and with demo_ratio into the demonstration buffer; its spaces become the run's "
+        "when spaces are left out (docs/demonstrations.md).",
+    )
     algorithm: str = _run_field("algorithm")
     hyperparams: SACHyperparams | PPOHyperparams | A2CHyperparams = Field(
         default_factory=dict,
@@ -369,6 +381,13 @@ class RunSpec(_Model):
     @field_serializer("hyperparams")
     def _given_hyperparams(self, value: _Hyperparams) -> dict[str, Any]:
         return value.given()
+
+    @field_validator("demos")
+    @classmethod
+    def _demos(cls, value: str | None) -> str | None:
+        if value is not None and any(part in (".", "..") for part in value.split("/")):
+            raise ValueError("a demonstrations name may not have '.' or '..' as a part")
+        return value
 
     @field_validator("spaces")
     @classmethod

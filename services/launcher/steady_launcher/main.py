@@ -24,6 +24,7 @@ from steady_shared.params.sac import HyperparamError, ZooParams
 from steady_shared.params.zoo_file import load_raw
 from steady_shared.policy_file import SUFFIX as POLICY_SUFFIX
 from steady_shared.ports import free_port
+from steady_shared.protocol.messages import is_valid_id
 from steady_shared.signals import stop_event
 from steady_shared.zenoh.session import ZenohSettings, open_session
 
@@ -65,6 +66,21 @@ def build_parser() -> argparse.ArgumentParser:
         help="actor-0 lets this function (obs, step) -> action or None command its robot instead of the "
         "policy (a scripted person; steady_actor.intervention.experts has some). To type actions "
         "yourself, run steady-actor --intervene terminal in a terminal of its own.",
+    )
+    parser.add_argument(
+        "--demos",
+        default=None,
+        metavar="PATH",
+        help="SAC/TD3: learn from this Minari dataset too (a folder, steady-actor --record's, or the id of "
+        "one in the local Minari root; docs/demonstrations.md).",
+    )
+    parser.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="Every training actor writes its episodes to a Minari dataset in DIR/ACTOR "
+        "(steady-actor --record).",
     )
     parser.add_argument("--port", type=int, default=0, help="Loopback port for the learner (0: pick one).")
     parser.add_argument("--torch-threads", type=int, default=1)
@@ -120,6 +136,8 @@ def learner_command(args: argparse.Namespace, run_id: str, run_dir: Path, endpoi
         command += part
     if args.hyperparams:
         command += flags(hyperparams=args.hyperparams, env_id=args.hyperparams_entry or args.env)
+    if args.demos:
+        command += ["--demos", args.demos]
     for override in args.param:
         command += ["-p", override]
     if args.algo in ON_POLICY:  # the learner waits for this many workers' rollouts each round
@@ -157,6 +175,8 @@ def actor_command(
         command += ["--spool-dir", str(spool_dir(run_dir, actor_id))]
     if role == "train" and index == 0 and args.intervene:
         command += ["--intervene", args.intervene]
+    if role == "train" and args.record:
+        command += ["--record", str(args.record / actor_id)]
     return command
 
 
@@ -171,6 +191,13 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.actors is not None and args.actors < 1:
         parser.error("--actors must be >= 1")
+    if args.run_id is not None and not is_valid_id(args.run_id):
+        parser.error(f"--run-id {args.run_id!r}: 1 to 64 letters, digits, '_', '.' and '-' (not only dots)")
+    if args.api and args.demos:
+        parser.error(
+            "--demos with --api: the api takes demonstrations by name from its demos folder "
+            "(STEADY_DEMOS_DIR; the run spec's demos); without --api, --demos takes any path"
+        )
     if args.intervene is not None and ":" not in args.intervene:
         parser.error(
             f"--intervene {args.intervene!r}: expected MODULE:NAME (the actors' output goes to their logs, "

@@ -104,7 +104,8 @@ def actor_commands(
         name = f"actor-{index}"
         spool = [] if args.no_spool else ["--spool-dir", str(run_dir / "spool" / name)]
         person = ["--intervene", args.intervene] if index == 0 and args.intervene else []
-        commands.append((name, spool + person))
+        record = ["--record", str(args.record / name)] if args.record else []
+        commands.append((name, spool + person + record))
     if args.eval_every_steps:
         commands.append(("eval-0", ["--role", "eval", "--actor-id", "eval-0"]))
     base = ["--api-url", url, "--run-id", run_id]

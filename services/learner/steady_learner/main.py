@@ -17,6 +17,7 @@ from steady_shared.signals import on_stop_signals
 
 from steady_learner.algorithm import Algorithm
 from steady_learner.common.params import ParamsError, load_given, load_params_for
+from steady_learner.demos import demo_spaces
 from steady_learner.on_policy.algorithm import OnPolicyAlgorithm
 from steady_learner.sac.algorithm import SACAlgorithm
 from steady_learner.service import Learner
@@ -122,12 +123,26 @@ def build_algorithm(
     return SACAlgorithm(settings, params, exploration), exploration
 
 
+def with_demo_spaces(settings: LearnerSettings) -> LearnerSettings:
+    """`settings` whose spaces are the demonstrations' when it declares none (ValueError: the
+    dataset cannot be read, or its spaces are not the declared ones)."""
+    if settings.demos is None:
+        return settings
+    spaces = demo_spaces(settings.demos)
+    if settings.spaces is None:
+        log.info("the run's spaces are those of its demonstrations %s", settings.demos)
+        return replace(settings, spaces=spaces)
+    if spaces != settings.spaces:
+        raise ValueError(f"--demos {settings.demos}: its spaces are not the ones --spaces declares")
+    return settings
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s learner %(levelname)s %(message)s")
     try:
-        settings = settings_from_args(args)
+        settings = with_demo_spaces(settings_from_args(args))
         algorithm, exploration = build_algorithm(settings, args.hyperparams, args.param, args.env_id)
     except (ParamsError, ValueError) as error:
         parser.error(str(error))

@@ -17,6 +17,7 @@ from steady_shared.params.run import (
     ALGORITHMS,
     FINAL_EVAL_EPISODES,
     MAX_LEAD_STEPS,
+    ON_POLICY,
     ROLLOUT_TIMEOUT_S,
     TRAIN_MODES,
     add_run_arguments,
@@ -93,6 +94,9 @@ class LearnerSettings:
     spaces: RunSpaces | None = None
     """The run's declared observation and action spaces (`--spaces`): a hello announcing others is
     refused. None: the first accepted hello fixes them (logged)."""
+    demos: str | None = None
+    """SAC/TD3: a Minari dataset (folder or local id) loaded into the replay buffer before training
+    (`steady_learner.demos`); None: none."""
     max_pending_queries: int = 64
     """Queries (hellos, latest weights) waiting for the inbox; more are answered "busy" at once."""
     inbox_queue_batches: int = 256
@@ -128,6 +132,11 @@ class LearnerSettings:
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
+        if self.demos is not None and self.algorithm in ON_POLICY:
+            raise ValueError(
+                f"demos: {self.algorithm} learns on-policy, from its own rollouts only; demonstrations need "
+                "sac or td3"
+            )
         if not (0 <= self.rollout_timeout_s < float("inf")):
             raise ValueError(
                 f"rollout_timeout_s must be finite and >= 0 (0: wait forever), got {self.rollout_timeout_s}"
@@ -253,6 +262,14 @@ def build_parser() -> argparse.ArgumentParser:
         'spaces: {"observation": {"low": -8, "high": 8, "shape": [3]}, "action": {...}}). Hellos that '
         "announce other spaces are refused; without it the first accepted hello fixes them.",
     )
+    parser.add_argument(
+        "--demos",
+        default=None,
+        metavar="PATH",
+        help="SAC/TD3: a Minari dataset (its folder, or the id of one in the local Minari root; "
+        "steady-actor --record writes them) loaded into the replay buffer before training, and into the "
+        "demonstration buffer with --demo-ratio (docs/demonstrations.md).",
+    )
     parser.add_argument("--max-pending-queries", type=int, default=64)
     parser.add_argument("--inbox-queue-batches", type=int, default=256)
     parser.add_argument(
@@ -323,6 +340,7 @@ def settings_from_args(args: argparse.Namespace) -> LearnerSettings:
         max_abs_action=args.max_abs_action,
         max_actors=args.max_actors,
         spaces=None if args.spaces is None else RunSpaces.load(args.spaces),
+        demos=args.demos,
         max_pending_queries=args.max_pending_queries,
         inbox_queue_batches=args.inbox_queue_batches,
         max_spilled_batches=args.max_spilled_batches,

@@ -36,6 +36,7 @@ from steady_actor.control.safety import SafeHold
 from steady_actor.control.timing import RateKeeper, TickStats
 from steady_actor.intervention import source as intervention_source
 from steady_actor.intervention.source import InterventionSource
+from steady_actor.recorder import EpisodeRecorder
 from steady_actor.transport.batching import BatchBuilder, Transition
 from steady_actor.transport.link import ActorLink
 
@@ -129,6 +130,7 @@ class LoopBase:
         settings: LoopSettings,
         stop: threading.Event,
         intervention: InterventionSource | None = None,
+        recorder: EpisodeRecorder | None = None,
     ) -> None:
         """Build the shared state, then the subclass's own (`_configure`)."""
         action_space, obs_space = env.action_space, env.observation_space
@@ -149,6 +151,8 @@ class LoopBase:
         )
         self.meter = ContinuityMeter(self.low, self.high)
         self.intervention = intervention
+        self.recorder = recorder
+        """Writes every episode to a Minari dataset (`steady-actor --record`), or None."""
         self.batch.flags_interventions = reply.takes_interventions
         if intervention is not None and not reply.takes_interventions:
             log.warning(
@@ -276,11 +280,12 @@ class LoopBase:
         self.weights_installed += 1
         return ready.policy
 
-    def _reset_env(self) -> np.ndarray | None:
+    def _reset_env(self, *, deterministic: bool = False) -> np.ndarray | None:
         """Reset the env for a new episode and restart the episode's meter, ticks and reward parts;
         None when the reset observation is not finite (the safe action is held, and the caller
         retries after a short sleep rather than spinning)."""
-        obs, _ = self.env.reset(seed=self._reset_seed)
+        seed = self._reset_seed
+        obs, _ = self.env.reset(seed=seed)
         self._reset_seed = None
         obs = np.asarray(obs, dtype=np.float32)
         if not np.isfinite(obs).all():
@@ -293,6 +298,8 @@ class LoopBase:
         self._was_intervened = False
         if self.intervention is not None:
             intervention_source.start_episode(self.intervention)
+        if self.recorder is not None:
+            self.recorder.begin(obs, deterministic=deterministic, seed=seed)
         self.episode_ticks.reset()
         self.rate.restart()  # the reset's duration is not part of the schedule
         return obs
@@ -348,6 +355,10 @@ class LoopBase:
             self.safety.unsafe_input(f"step {index} returned a non-finite observation or reward")
             return None
         self._account_step(action, reward, info, intervened=intervened)
+        if self.recorder is not None:
+            self.recorder.step(
+                action, reward, next_obs, bool(terminated), bool(truncated), intervened=intervened
+            )
         return next_obs, reward, bool(terminated), bool(truncated)
 
     def _account_step(
@@ -430,6 +441,8 @@ class LoopBase:
         )
         self.report_seq += 1
         self.link.send(report)
+        if self.recorder is not None:
+            self.recorder.end(cut=cut)
         log.info(
             "%s episode %d%s: return %.2f, length %d%s, continuity cost %.3f, %.1f Hz",
             "eval" if deterministic else "train",

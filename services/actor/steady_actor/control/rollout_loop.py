@@ -240,7 +240,7 @@ class RolloutLoop(LoopBase):
                     self._obs = None
                 self._wait_while_paused()
                 continue
-            if self._obs is None and not self._reset():
+            if self._obs is None and not self._reset(deterministic=True):
                 continue
             self._step(policy, weights.version, EVALUATE)
             if self._obs is None:  # the episode ended (and was reported)
@@ -249,8 +249,8 @@ class RolloutLoop(LoopBase):
             self._obs = None  # stopped: an episode cut short is not reported
 
     # -- steps -----------------------------------------------------------------------------------
-    def _reset(self) -> bool:
-        self._obs = self._reset_env()
+    def _reset(self, *, deterministic: bool = False) -> bool:
+        self._obs = self._reset_env(deterministic=deterministic)
         self._return, self._length = 0.0, 0
         self._cut = False
         return self._obs is not None

@@ -179,7 +179,7 @@ class ControlLoop(LoopBase):
                 self.explorer.reseed(self.link.reseed_to)
                 self.link.reseed_to = None
             self.explorer.start_episode()
-        reset = self._reset_env()
+        reset = self._reset_env(deterministic=deterministic)
         if reset is None:
             return  # an env that keeps failing is retried, not spun on
         obs = reset

@@ -21,6 +21,7 @@ from steady_learner import checkpoint
 from steady_learner.algorithm import INTERVENED_COUNTER, Algorithm
 from steady_learner.common.running_normalization import RunningNormalization, from_spec
 from steady_learner.common.sb3_setup import prepare_model
+from steady_learner.demos import load_demos
 from steady_learner.sac.demo_buffer import MixedReplayBuffer, with_demos
 from steady_learner.sac.episode_steps import EpisodeSteps
 from steady_learner.sac.export import export_actor
@@ -33,6 +34,9 @@ from steady_learner.sac.schedule import UpdateSchedule
 from steady_learner.settings import LearnerSettings
 
 log = logging.getLogger(__name__)
+
+DEMO_COUNTER = "demos/transitions"
+"""Demonstration transitions loaded into the replay buffer (`--demos`)."""
 
 
 class SACAlgorithm(Algorithm):
@@ -65,6 +69,8 @@ class SACAlgorithm(Algorithm):
         self._guard: TrainingGuard | None = None
         self._loss_watch = CriticLossWatch()
         self._health_log = RateLimitedLog(log, burst=3, interval_s=30.0)
+        self._demos: dict[str, Any] | None = None
+        """What `--demos` loaded (source, episodes, transitions), kept with checkpoints; None: none."""
         self._guarded_version = -2
         """Weights version when the guard last took its snapshot."""
         self._published_version = -1
@@ -124,9 +130,41 @@ class SACAlgorithm(Algorithm):
         if buffer is not None and (ratio > 0 or isinstance(buffer, MixedReplayBuffer)):
             model.replay_buffer = with_demos(buffer, ratio)
 
+    def _load_demos(self, model: SAC | TD3, observation_space: BoxSpace, action_space: BoxSpace) -> None:
+        """`--demos` into the replay buffer (and the demonstration buffer, with `demo_ratio`), once per
+        run: a restored run whose checkpoint holds them does not load them again."""
+        source = self.settings.demos
+        if source is None or (self._demos is not None and self._demos.get("source") == source):
+            return
+        demos = load_demos(source, observation_space, action_space)
+        rows = (
+            demos.observations,
+            demos.next_observations,
+            scale_actions(demos.actions, action_space.low, action_space.high),
+            demos.rewards,
+            demos.terminated,
+            demos.truncated,
+        )
+        extend(model.replay_buffer, *rows)  # type: ignore[arg-type]
+        buffer = model.replay_buffer
+        if isinstance(buffer, MixedReplayBuffer):
+            extend(buffer.demos, *rows)
+        self._demos = {"source": source, "episodes": demos.episodes, "transitions": demos.size}
+        self.count(DEMO_COUNTER, demos.size)
+        log.info(
+            "loaded %d demonstration transitions (%d episodes) from %s into the replay buffer%s",
+            demos.size,
+            demos.episodes,
+            source,
+            f" and the demonstration buffer (demo_ratio {self.settings.demo_ratio:g})"
+            if isinstance(buffer, MixedReplayBuffer)
+            else "",
+        )
+
     def build(self, observation_space: BoxSpace, action_space: BoxSpace) -> None:
         self._model = self._new_model(observation_space, action_space)
         self._mix_demos(self._model)
+        self._load_demos(self._model, observation_space, action_space)
         self._action_space = action_space
         self._normalization = from_spec(self.params.normalize, observation_space.shape)
         if self._normalization is not None:
@@ -153,6 +191,8 @@ class SACAlgorithm(Algorithm):
         model = self._load_model(directory / checkpoint.MODEL, observation_space, action_space)
         checkpoint.restore_buffer(directory, model)
         self._mix_demos(model)
+        self._demos = state.get("demos")
+        self._load_demos(model, observation_space, action_space)
         self._num_timesteps = num_timesteps
         model.num_timesteps = num_timesteps
         self.schedule.owed = float(state.get("owed_updates", 0.0))
@@ -173,7 +213,11 @@ class SACAlgorithm(Algorithm):
             venv = self._model.get_env()
             assert venv is not None  # built and loaded with the spaces-only env
             self._normalization.save_vecnormalize(directory, venv)
-        return {"owed_updates": self.schedule.owed, "episode_steps": self._episode_steps.to_dict()}
+        return {
+            "owed_updates": self.schedule.owed,
+            "episode_steps": self._episode_steps.to_dict(),
+            "demos": self._demos,
+        }
 
     # -- data and training -----------------------------------------------------------------------
     def add(self, batch: TransitionBatch, position: int) -> int:
