@@ -58,8 +58,6 @@ def test_a_recording_of_another_robot_is_not_appended_to(
     car = gym.make("MountainCarContinuous-v0")
     EpisodeRecorder(tmp_path / "d", car, "car").close()
     with pytest.raises(SystemExit) as info:
-        main(
-            ["--run-id", "r", "--actor-id", "a", "--env", "Pendulum-v1", "--record", str(tmp_path / "demos")]
-        )
+        main(["--run-id", "r", "--actor-id", "a", "--env", "Pendulum-v1", "--record", str(tmp_path / "d")])
     assert info.value.code == 2
     assert "that dataset's observation space is" in capsys.readouterr().err
