@@ -2,7 +2,7 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-PACKAGES := -e shared -e services/actor[bullet,record] -e services/learner -e services/api[postgres] -e services/launcher -e services/cli
+PACKAGES := -e shared -e services/actor[bullet,record,video] -e services/learner -e services/api[postgres] -e services/launcher -e services/cli
 STAMP := $(VENV)/.steady-installed
 SOURCES := shared/pyproject.toml services/actor/pyproject.toml services/learner/pyproject.toml \
            services/api/pyproject.toml services/launcher/pyproject.toml services/cli/pyproject.toml \

@@ -59,13 +59,13 @@ OWN: dict[str, set[str]] = {
         *("--swap-at", "--sde-sample-freq", "--max-steps", "--max-episodes", "--eval-episodes"),
         *("--eval-every-steps", "--eval-between-episodes", "--hello-timeout-s", "--rt-priority", "--cpu"),
         *("--summary-file", "--api-url", "--token", "--token-file", "--allow-env", "--allow-import"),
-        *("--allow-wrapper", "--allow-file", "--api-ca", "--intervene", "--record", *ZENOH),
+        *("--allow-wrapper", "--allow-file", "--api-ca", "--intervene", "--record", "--video-dir", *ZENOH),
     },
     "launcher": {
         *("-h", "--help", "--env", "--run-id", "--runs-dir", "--hyperparams", "--hyperparams-entry"),
         *("-p", "--param", "--exploration", "-e", "--exploration-param", "--wrapper", "--port"),
         *("--torch-threads", "--no-spool", "--quiet", "--api", "--api-port", "--keep-api", "--intervene"),
-        *("--demos", "--record"),
+        *("--demos", "--record", "--eval-videos"),
     },
     "cli": {
         *("-h", "--help", "--api-url", "--token", "--timeout", "--json", "--name", "--env", "-p"),

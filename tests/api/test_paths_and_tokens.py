@@ -112,3 +112,24 @@ def test_token_responses_are_not_cached(admin: httpx.Client) -> None:
     response = admin.post("/api/v1/users", json={"name": "cache", "role": "operator"})
     assert response.status_code == 201 and response.json()["token"].startswith("stdy_")
     assert response.headers["cache-control"] == "no-store"
+
+
+def test_evaluation_videos_are_listed_and_served_but_no_link_or_other_name(
+    api: ApiServer, admin: httpx.Client, tmp_path: Path
+) -> None:
+    run = make_run(admin, name="videos")
+    folder = api.runs_dir / run["id"] / "videos"
+    folder.mkdir(parents=True)
+    (folder / "eval-000000002000-eval-0-1.mp4").write_bytes(b"\x00\x00\x00\x18ftypmp42")
+    (folder / "eval-000000001000-eval-0-1.mp4").write_bytes(b"first")
+    (folder / ".eval-000000003000-eval-0-2.mp4.part.mp4").write_bytes(b"being written")
+    (folder / "notes.txt").write_bytes(b"not a video")
+    (folder / "eval-000000004000-eval-0-3.mp4").symlink_to(api.db_path)
+    base = f"/api/v1/runs/{run['id']}/videos"
+    listed = admin.get(base).json()
+    assert [(v["eval_at_step"], v["actor_id"]) for v in listed] == [(1000, "eval-0"), (2000, "eval-0")]
+    served = admin.get(f"{base}/eval-000000002000-eval-0-1.mp4")
+    assert served.status_code == 200 and served.headers["content-type"] == "video/mp4"
+    assert served.content == b"\x00\x00\x00\x18ftypmp42"
+    for name in ("eval-000000004000-eval-0-3.mp4", "notes.txt", "..%2F..%2Fapi.db", "eval-1-x-1.mp4"):
+        assert admin.get(f"{base}/{name}").status_code in (404, 422), name

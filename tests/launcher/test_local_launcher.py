@@ -119,3 +119,35 @@ def test_api_mode_runs_everything_through_the_control_plane(tmp_path: Path) -> N
         assert actor["steps_total"] > 0 and actor["heavy_modules_loaded"] == []
     assert (tmp_path / "steady-api.db").is_file()
     assert not _processes_mentioning(str(tmp_path))
+
+
+@pytest.mark.process
+def test_eval_videos_are_rendered_by_the_evaluation_actor(tmp_path: Path) -> None:
+    import imageio_ffmpeg
+
+    launcher = _launch(
+        tmp_path,
+        "videos",
+        "--env",
+        "InvertedPendulumBulletEnv-v0",  # PyBullet renders rgb_array frames without a display
+        "--actors",
+        "1",
+        "--total-timesteps",
+        "300",
+        "--eval-every-steps",
+        "150",
+        "--eval-episodes",
+        "1",
+        "--final-eval-episodes",
+        "0",
+        "--eval-videos",
+    )
+    output, _ = launcher.communicate(timeout=180)
+    assert launcher.returncode == 0, output
+    evaluator = json.loads((tmp_path / "videos" / "eval-0.json").read_text())
+    names = sorted(p.name for p in (tmp_path / "videos" / "videos").iterdir())
+    assert names == evaluator["videos"] and evaluator["video_errors"] == 0
+    assert names[0].startswith("eval-000000000150-eval-0-") and len(names) >= 2
+    reader = imageio_ffmpeg.read_frames(str(tmp_path / "videos" / "videos" / names[0]))
+    meta = next(reader)
+    assert tuple(meta["size"]) == (320, 240) and sum(1 for _ in reader) >= 2

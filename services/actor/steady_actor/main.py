@@ -41,6 +41,7 @@ from steady_actor.intervention.source import close as close_source
 from steady_actor.recorder import EpisodeRecorder
 from steady_actor.transport.link import ActorLink, HelloRefused, StoppedWaiting
 from steady_actor.transport.spool_dir import SpoolError
+from steady_actor.video import EvaluationVideos
 
 log = logging.getLogger("steady_actor")
 
@@ -158,6 +159,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="Write every episode to a Minari dataset in DIR (appended to when it exists): observations, "
         "actions, rewards, terminations and the intervened steps (the [record] extra).",
+    )
+    parser.add_argument(
+        "--video-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="Render the evaluation episodes to MP4 files in DIR (an env with rgb_array rendering; "
+        "the [video] extra).",
     )
     add_run_arguments(parser, "actor")
     add_registration_arguments(parser)
@@ -303,6 +312,14 @@ def registration_argv(argv: list[str], joined: tuple[ApiJoin | None, list[str]] 
     return [*assigned, *rest]
 
 
+def render_fps(env: Any, control_hz: float) -> float:
+    """Frames per second of the evaluation videos: the env's render_fps, else the control rate, else 30."""
+    fps = env.metadata.get("render_fps") if isinstance(getattr(env, "metadata", None), dict) else None
+    if isinstance(fps, int | float) and fps > 0:
+        return float(fps)
+    return control_hz if control_hz > 0 else 30.0
+
+
 def check_link_args(args: argparse.Namespace) -> None:
     """Raise ValueError naming the first delivery or handshake flag out of range."""
     positive = {
@@ -355,17 +372,24 @@ def main(argv: list[str] | None = None) -> int:
         )
         check_link_args(args)
         zenoh_settings = zenoh_settings_from_args(args)
+        if args.video_dir and ":" not in args.env:  # a gymnasium id renders frames when asked to
+            env_kwargs.setdefault("render_mode", "rgb_array")
         env = make_env(args.env, kwargs=env_kwargs, wrappers=args.wrapper, imports=args.env_import)
         box: Any = env.action_space  # a Box: make_env refuses any other action space
         intervention = make_source(args.intervene, box.low, box.high) if args.intervene else None
         recorder = EpisodeRecorder(args.record, env, args.actor_id) if args.record else None
+        video = (
+            EvaluationVideos(args.video_dir, args.actor_id, render_fps(env, args.control_hz))
+            if args.video_dir
+            else None
+        )
     except (ValueError, EnvSpecError) as error:
         if join is not None:  # the api assigned what this robot cannot run: the run must hear why
             join.report_refusal(args.actor_id, f"this robot cannot run its assignment: {error}")
         parser.error(str(error))
     stop = stop_event()
     try:
-        summary = run_actor(args, env, loop_settings, zenoh_settings, stop, intervention, recorder)
+        summary = run_actor(args, env, loop_settings, zenoh_settings, stop, intervention, recorder, video)
     except HelloRefused as error:
         log.error("the learner refused this actor: %s", error)
         return 2
@@ -386,9 +410,13 @@ def main(argv: list[str] | None = None) -> int:
             close_source(intervention)
         if recorder is not None:
             recorder.close()
+        if video is not None:
+            video.close()
         env.close()
     if recorder is not None:
         summary.update(recorded_episodes=recorder.episodes_written, record_errors=recorder.write_errors)
+    if video is not None:
+        summary.update(videos=video.written, video_errors=video.write_errors)
     if args.summary_file:
         args.summary_file.write_text(json.dumps(summary, indent=2))
     return 0
@@ -402,6 +430,7 @@ def run_actor(
     stop: threading.Event,
     intervention: InterventionSource | None = None,
     recorder: EpisodeRecorder | None = None,
+    video: EvaluationVideos | None = None,
 ) -> dict[str, Any]:
     obs_space, act_space = env.observation_space, env.action_space
     hello = ActorHello(
@@ -442,9 +471,9 @@ def run_actor(
             loop: ControlLoop | RolloutLoop
             try:
                 if reply.algorithm in ON_POLICY_ALGORITHMS:
-                    loop = RolloutLoop(env, link, reply, loop_settings, stop, intervention, recorder)
+                    loop = RolloutLoop(env, link, reply, loop_settings, stop, intervention, recorder, video)
                 else:
-                    loop = ControlLoop(env, link, reply, loop_settings, stop, intervention, recorder)
+                    loop = ControlLoop(env, link, reply, loop_settings, stop, intervention, recorder, video)
             except ValueError as error:
                 if reply.algorithm in ON_POLICY_ALGORITHMS:
                     raise HelloRefused(f"cannot join this {reply.algorithm} run: {error}") from None

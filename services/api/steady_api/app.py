@@ -34,7 +34,7 @@ from steady_api.executor import make_executor
 from steady_api.limits import BodySizeLimit
 from steady_api.noise import NoiseReplay
 from steady_api.recorder import Recorder
-from steady_api.routers import checkpoints, data, events, health, policies, runs, users, workers
+from steady_api.routers import checkpoints, data, events, health, policies, runs, users, videos, workers
 from steady_api.settings import ApiSettings
 from steady_api.spec import StoredSpecError
 from steady_api.streams import StreamSlots
@@ -221,7 +221,7 @@ def create_app(settings: ApiSettings) -> FastAPI:
             return JSONResponse({"detail": [entry]}, status_code=422)
         return await http_exception_handler(request, error)
 
-    for module in (health, users, runs, workers, data, checkpoints, policies, events):
+    for module in (health, users, runs, workers, data, checkpoints, policies, videos, events):
         app.include_router(module.router)
     try:
         dashboard = importlib.import_module("steady_api.dashboard")

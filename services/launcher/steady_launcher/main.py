@@ -82,6 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="Every training actor writes its episodes to a Minari dataset in DIR/ACTOR "
         "(steady-actor --record).",
     )
+    parser.add_argument(
+        "--eval-videos",
+        action="store_true",
+        help="With --eval-every-steps: the evaluation actor renders its episodes to MP4 in RUN_DIR/videos "
+        "(the api serves them; steady-actor --video-dir).",
+    )
     parser.add_argument("--port", type=int, default=0, help="Loopback port for the learner (0: pick one).")
     parser.add_argument("--torch-threads", type=int, default=1)
     parser.add_argument(
@@ -177,6 +183,8 @@ def actor_command(
         command += ["--intervene", args.intervene]
     if role == "train" and args.record:
         command += ["--record", str(args.record / actor_id)]
+    if role == "eval" and args.eval_videos:
+        command += ["--video-dir", str(run_dir / "videos")]
     return command
 
 
@@ -193,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--actors must be >= 1")
     if args.run_id is not None and not is_valid_id(args.run_id):
         parser.error(f"--run-id {args.run_id!r}: 1 to 64 letters, digits, '_', '.' and '-' (not only dots)")
+    if args.eval_videos and not args.eval_every_steps:
+        parser.error("--eval-videos needs --eval-every-steps N (the evaluation actor renders its episodes)")
     if args.api and args.demos:
         parser.error(
             "--demos with --api: the api takes demonstrations by name from its demos folder "

@@ -107,7 +107,8 @@ def actor_commands(
         record = ["--record", str(args.record / name)] if args.record else []
         commands.append((name, spool + person + record))
     if args.eval_every_steps:
-        commands.append(("eval-0", ["--role", "eval", "--actor-id", "eval-0"]))
+        videos = ["--video-dir", str(run_dir / "videos")] if args.eval_videos else []
+        commands.append(("eval-0", ["--role", "eval", "--actor-id", "eval-0", *videos]))
     base = ["--api-url", url, "--run-id", run_id]
     return [
         (name, [*base, "--summary-file", str(run_dir / f"{name}.json"), *extra]) for name, extra in commands

@@ -14,6 +14,7 @@ from steady_actor.control.explorers import GSDEExplorer
 from steady_actor.control.sac_loop import ControlLoop, LoopSettings
 from steady_actor.intervention.source import InterventionSource
 from steady_actor.transport.link import ActorLink
+from steady_actor.video import EvaluationVideos
 from steady_shared.policies.obs_normalization import ObsNormalizer, to_weights
 from steady_shared.policies.sac_actor import PolicyConfig
 from steady_shared.protocol.codec import decode, encode
@@ -75,6 +76,7 @@ def _loop(
     eval_every_steps: int = 0,
     intervention: InterventionSource | None = None,
     takes_interventions: bool = True,
+    video: EvaluationVideos | None = None,
 ) -> tuple[ControlLoop, Recorder]:
     env = Recorder(gym.wrappers.TimeLimit(gym.make("Pendulum-v1").unwrapped, EPISODE))
     space = env.observation_space
@@ -111,7 +113,9 @@ def _loop(
         takes_interventions=takes_interventions,
     )
     link._store_weights(_weights(0))
-    loop = ControlLoop(env, link, reply, settings, stop=threading.Event(), intervention=intervention)
+    loop = ControlLoop(
+        env, link, reply, settings, stop=threading.Event(), intervention=intervention, video=video
+    )
     env.loop = loop
     return loop, env
 

@@ -39,6 +39,7 @@ from steady_actor.intervention.source import InterventionSource
 from steady_actor.recorder import EpisodeRecorder
 from steady_actor.transport.batching import BatchBuilder, Transition
 from steady_actor.transport.link import ActorLink
+from steady_actor.video import EvaluationVideos
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +132,7 @@ class LoopBase:
         stop: threading.Event,
         intervention: InterventionSource | None = None,
         recorder: EpisodeRecorder | None = None,
+        video: EvaluationVideos | None = None,
     ) -> None:
         """Build the shared state, then the subclass's own (`_configure`)."""
         action_space, obs_space = env.action_space, env.observation_space
@@ -153,6 +155,9 @@ class LoopBase:
         self.intervention = intervention
         self.recorder = recorder
         """Writes every episode to a Minari dataset (`steady-actor --record`), or None."""
+        self.video = video
+        """Renders the evaluation episodes to MP4 (`steady-actor --video-dir`), or None."""
+        self._rendering = False
         self.batch.flags_interventions = reply.takes_interventions
         if intervention is not None and not reply.takes_interventions:
             log.warning(
@@ -300,6 +305,11 @@ class LoopBase:
             intervention_source.start_episode(self.intervention)
         if self.recorder is not None:
             self.recorder.begin(obs, deterministic=deterministic, seed=seed)
+        self._rendering = deterministic and self.video is not None
+        if self._rendering:
+            assert self.video is not None
+            self.video.begin()
+            self.video.frame(self.env)
         self.episode_ticks.reset()
         self.rate.restart()  # the reset's duration is not part of the schedule
         return obs
@@ -359,6 +369,9 @@ class LoopBase:
             self.recorder.step(
                 action, reward, next_obs, bool(terminated), bool(truncated), intervened=intervened
             )
+        if self._rendering:
+            assert self.video is not None
+            self.video.frame(self.env)
         return next_obs, reward, bool(terminated), bool(truncated)
 
     def _account_step(
@@ -443,6 +456,8 @@ class LoopBase:
         self.link.send(report)
         if self.recorder is not None:
             self.recorder.end(cut=cut)
+        if deterministic and self.video is not None:
+            self.video.end(eval_at_step)
         log.info(
             "%s episode %d%s: return %.2f, length %d%s, continuity cost %.3f, %.1f Hz",
             "eval" if deterministic else "train",

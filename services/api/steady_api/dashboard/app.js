@@ -378,6 +378,22 @@
     $("checkpoints-empty").hidden = items.length > 0;
   }
 
+  function renderVideos(items) {
+    const rows = items.map((v) =>
+      el(
+        "tr",
+        {},
+        el("td", { class: "mono" }, show(v.name)),
+        el("td", { class: "num" }, show(v.eval_at_step)),
+        el("td", { class: "mono" }, show(v.actor_id)),
+        el("td", { class: "num" }, showBytes(v.size_bytes)),
+        el("td", {}, el("button", { type: "button", class: "secondary", onclick: () => download(v.name, "videos") }, "download")),
+      ),
+    );
+    $("videos-body").replaceChildren(...rows);
+    $("videos-empty").hidden = items.length > 0;
+  }
+
   function renderCharts(series) {
     for (const [key, lines] of Object.entries(CHARTS)) {
       charts[key].setSeries(
@@ -475,6 +491,9 @@
     if (String(run.id) !== state.selected) return;
     state.checkpointsStamp = stamp;
     renderCheckpoints(Array.isArray(data) ? data : (data && data.items) || []);
+    const videos = await getJson(runPath(run.id, "videos"));
+    if (String(run.id) !== state.selected) return;
+    renderVideos(Array.isArray(videos) ? videos : []);
   }
 
   async function refresh() {
@@ -523,6 +542,7 @@
     history.replaceState(null, "", id ? `#run=${encodeURIComponent(id)}` : location.pathname);
     $("workers-body").replaceChildren();
     $("checkpoints-body").replaceChildren();
+    $("videos-body").replaceChildren();
     $("events").replaceChildren();
     $("action-status").textContent = "";
     if (!id) disconnectEvents();
@@ -555,11 +575,11 @@
     }
   }
 
-  async function download(name) {
+  async function download(name, folder = "checkpoints") {
     const run = state.run;
     if (!run) return;
     try {
-      const response = await api("GET", runPath(run.id, "checkpoints", encodeURIComponent(name)));
+      const response = await api("GET", runPath(run.id, folder, encodeURIComponent(name)));
       const url = URL.createObjectURL(await response.blob());
       const link = el("a", { href: url, download: `${run.id}-${name}` });
       document.body.append(link);
