@@ -6,7 +6,8 @@ steady-local (one unpaced robot and an evaluation actor), in three arms over the
   with Steady's own recorder (`steady_actor.recorder`, a Minari dataset) from the scripted swing-up
   expert (`steady_actor.intervention.experts:pendulum_swingup`);
 - demos + interventions: the same, and a scripted person catches the pendulum near the top during
-  training (`--intervene ...:pendulum_catch`).
+  training for at most 20 steps at a time, then leaves the policy alone for 20
+  (`--intervene ...:pendulum_rescue`).
 
 The figure is the env steps each run needs until a deterministic evaluation of the policy alone
 (never intervened) reaches the threshold return, from the learner's evaluations (every
@@ -42,7 +43,7 @@ ARMS = {
         "--demo-ratio",
         "0.5",
         "--intervene",
-        "steady_actor.intervention.experts:pendulum_catch",
+        "steady_actor.intervention.experts:pendulum_rescue",
     ],
 }
 

@@ -114,3 +114,13 @@ def test_a_scripted_source_runs_in_the_callers_thread() -> None:
     source = ScriptedSource(lambda obs, step: seen.append(threading.current_thread().name) or None)
     assert source.action(np.zeros(3), 0) is None
     assert seen == [threading.current_thread().name]
+
+
+def test_the_rescuer_catches_for_a_burst_then_leaves_the_policy_alone() -> None:
+    rescue = experts.Rescue(burst=3, rest=2)
+    top = np.array([np.cos(0.1), np.sin(0.1), 0.0], np.float32)
+    bottom = np.array([-1.0, 0.0, 0.0], np.float32)
+    acted = [rescue(top, step) is not None for step in range(12)]
+    assert acted == [True, True, True, False, False, True, True, True, False, False, True, True]
+    assert rescue(bottom, 12) is None  # far from the top: nothing to catch
+    assert rescue(top, 0) is not None  # a new episode starts fresh

@@ -5,7 +5,10 @@ Pendulum-v1 (observation ``[cos theta, sin theta, theta_dot]``, theta 0 upright,
 ``pendulum_swingup`` pumps energy until the pole is near the top, then balances it; it always acts
 (teleoperation for a whole episode). ``pendulum_catch`` acts only near the top (within
 ``CATCH_RAD`` of upright), as a person catching the pole would, and leaves the policy alone
-elsewhere.
+elsewhere (once it has caught the pole it keeps it up for the rest of the episode).
+``pendulum_rescue`` is a person who gives the policy its chances: it catches the pole near the top
+for at most ``RESCUE_STEPS`` steps, then lets the policy act for at least as many before it catches
+it again.
 """
 
 from __future__ import annotations
@@ -37,6 +40,41 @@ def pendulum_swingup(obs: np.ndarray, step: int) -> np.ndarray:
     energy = 0.5 * speed**2 / 3.0 + (_GRAVITY_TERM / 3.0) * (math.cos(theta) - 1.0)  # 0 at rest on top
     push = MAX_TORQUE if speed >= 0 else -MAX_TORQUE
     return np.array([push if energy < 0 else -push * 0.5], dtype=np.float32)
+
+
+class Rescue:
+    """Catches near the top for at most `burst` steps, then stays off for at least `rest` steps."""
+
+    def __init__(self, burst: int, rest: int) -> None:
+        self.burst, self.rest = burst, rest
+        self._on = 0
+        self._off = rest
+
+    def start_episode(self) -> None:
+        self._on, self._off = 0, self.rest
+
+    def __call__(self, obs: np.ndarray, step: int) -> np.ndarray | None:
+        if step == 0:
+            self.start_episode()
+        if self._on and self._on < self.burst:
+            self._on += 1
+            action = pendulum_catch(obs, step)
+            if action is not None:
+                return action
+        if self._on:
+            self._on, self._off = 0, 0
+        if self._off < self.rest:
+            self._off += 1
+            return None
+        action = pendulum_catch(obs, step)
+        if action is not None:
+            self._on = 1
+        return action
+
+
+RESCUE_STEPS = 20
+pendulum_rescue = Rescue(burst=RESCUE_STEPS, rest=RESCUE_STEPS)
+"""`steady-actor --intervene steady_actor.intervention.experts:pendulum_rescue`."""
 
 
 def pendulum_catch(obs: np.ndarray, step: int) -> np.ndarray | None:
