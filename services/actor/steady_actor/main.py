@@ -335,7 +335,7 @@ def check_link_args(args: argparse.Namespace) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if any(a == "--policy" or a.startswith("--policy=") for a in argv):  # a trained policy, no learner
+    if any(a in ("--policy", "--teleop") or a.startswith("--policy=") for a in argv):  # no learner
         from steady_actor import deploy
 
         return deploy.main(argv)
