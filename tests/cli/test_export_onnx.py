@@ -121,3 +121,37 @@ def test_numpy_and_onnx_match_sb3s_deterministic_action(case: str, normalized: b
     np.testing.assert_allclose(onnx_action, expected, rtol=0, atol=1e-5)
     (single,) = session.run(["action"], {"obs": obs[:1]})  # any batch size, one included
     np.testing.assert_allclose(single, expected[:1], rtol=0, atol=1e-5)
+
+
+def test_the_onnx_file_runs_on_the_robot_and_acts_as_the_numpy_one(tmp_path: Any) -> None:
+    """steady-actor --policy FILE.onnx --deterministic: ONNX Runtime (the robot's [onnx] extra) acts as
+    the .steady file does, in a process without torch; an env of other sizes is refused."""
+    import json
+    import subprocess
+    import sys
+
+    from steady_actor import deploy
+
+    policy_file = _policy_file("sac-gsde", _model("sac-gsde"), None)
+    onnx_path = tmp_path / "policy.onnx"
+    onnx_path.write_bytes(to_onnx(policy_file))
+    env = gym.make(ENV)
+    numpy_act, onnx_act = deploy.policy_actor(policy_file), deploy.onnx_actor(onnx_path, env)
+    rng = np.random.default_rng(2)
+    for obs in rng.uniform(env.observation_space.low, env.observation_space.high, (32, 2)).astype(np.float32):
+        np.testing.assert_allclose(onnx_act(obs), numpy_act(obs), rtol=0, atol=1e-5)
+    summary_file = tmp_path / "onnx.json"
+    done = subprocess.run(
+        [
+            *(sys.executable, "-m", "steady_actor.main", "--policy", str(onnx_path), "--deterministic"),
+            *("--env", ENV, "--max-steps", "120", "--summary-file", str(summary_file)),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(summary_file.read_text())
+    assert summary["steps"] == 120 and summary["format"] == "onnx" and summary["heavy_modules_loaded"] == []
+    with pytest.raises(ValueError, match=r"sizes are \(2, 1\), the env's \(observation, action\) \(3, 1\)"):
+        deploy.onnx_actor(onnx_path, gym.make("Pendulum-v1"))

@@ -10,6 +10,10 @@ one) at `--control-hz` (0: as fast as the env goes), for `--max-episodes` episod
 have the policy's spaces (refused otherwise, naming both). SIGINT or SIGTERM ends after the current
 step. Exit 0; 2 for a file, env or flag that cannot be used.
 
+FILE may also be the ONNX form (`steady export RUN --format onnx`, a `.onnx` file): ONNX Runtime runs
+it (the robot's `onnx` extra, `pip install 'steady-actor[onnx]'`); its input must be the env's
+observation size and its output the action size (an ONNX file carries no bounds to check).
+
 `--intervene SOURCE` lets a person (or a script) command the robot instead of the policy at any step
 (docs/interventions.md), and `--record DIR` writes every episode to a Minari dataset
 (docs/demonstrations.md). `steady-actor --teleop --intervene SOURCE --record DIR --env ENV` records
@@ -85,6 +89,28 @@ def check_spaces(policy_file: PolicyFile, env: Any) -> None:
                 f"the env's {role} space {list(got.shape)} is not the policy's {list(want.shape)} "
                 "(bounds included): run it on the env it was trained on"
             )
+
+
+def onnx_actor(path: Path, env: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """The action of the ONNX policy at `path` (ValueError: no ONNX Runtime, an unreadable file, or
+    input and output sizes that are not the env's)."""
+    try:
+        import onnxruntime
+    except ImportError:
+        raise ValueError("an .onnx policy needs ONNX Runtime: pip install 'steady-actor[onnx]'") from None
+    try:
+        session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    except Exception as error:
+        raise ValueError(f"{path}: not an ONNX model ONNX Runtime can run ({error})") from None
+    inputs, outputs = session.get_inputs(), session.get_outputs()
+    want = (env.observation_space.shape[0], env.action_space.shape[0])
+    got = (inputs[0].shape[-1], outputs[0].shape[-1]) if len(inputs) == 1 and len(outputs) == 1 else None
+    if got != want:
+        raise ValueError(
+            f"{path}: its input and output sizes are {got}, the env's (observation, action) {want}"
+        )
+    name, output = inputs[0].name, outputs[0].name
+    return lambda x: session.run([output], {name: x.reshape(1, -1)})[0][0]
 
 
 def policy_actor(policy_file: PolicyFile) -> Callable[[np.ndarray], np.ndarray]:
@@ -200,7 +226,9 @@ def main(argv: list[str]) -> int:
         if value < 0:
             parser.error(f"{flag} must be >= 0, got {value}")
     try:
-        policy_file = PolicyFile.read(args.policy) if args.policy is not None else None
+        given: Path | None = args.policy
+        onnx = given if given is not None and given.suffix == ".onnx" else None
+        policy_file = PolicyFile.read(given) if given is not None and onnx is None else None
         kwargs = json.loads(args.env_kwargs)
         if not isinstance(kwargs, dict):
             raise ValueError("--env-kwargs must be a JSON object")
@@ -218,6 +246,8 @@ def main(argv: list[str]) -> int:
         if policy_file is not None:
             check_spaces(policy_file, env)
             act = policy_actor(policy_file)
+        elif onnx is not None:
+            act = onnx_actor(onnx, env)
         else:
             hold = safe_action(env, np.asarray(box.low, np.float32), np.asarray(box.high, np.float32))
             act = lambda x: hold  # noqa: E731 - the safe action whenever the source gives none
@@ -231,6 +261,8 @@ def main(argv: list[str]) -> int:
         if recorder is not None:
             recorder.close()
         env.close()
+    if onnx is not None:
+        summary.update(policy=str(onnx), format="onnx")
     if policy_file is not None:
         summary.update(
             policy=str(args.policy),
