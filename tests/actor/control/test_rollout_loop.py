@@ -122,6 +122,7 @@ class Rig:
         barrier: str = "hold",
         publish_delay_s: float = 0.0,
         make_weights: Any = ac_weights,
+        intervention: Any = None,
         **settings: Any,
     ) -> None:
         obs_space, act_space = env.observation_space, env.action_space
@@ -144,7 +145,7 @@ class Rig:
             action_high=act_space.high.astype(np.float32),
         )
         self.link.algorithm = "ppo"
-        self.reply = run_reply(rollout_steps, sde_sample_freq)
+        self.reply = run_reply(rollout_steps, sde_sample_freq, takes_interventions=True)
         self.sent: list[Any] = []
         self.make_weights = make_weights
         self.delay = publish_delay_s
@@ -157,6 +158,7 @@ class Rig:
             self.reply,
             LoopSettings(batch_size=3, barrier=barrier, **settings),
             threading.Event(),
+            intervention,
         )
         self.timers: list[threading.Timer] = []
 
@@ -491,3 +493,21 @@ def test_a_reseed_takes_effect_at_the_next_rollout_start(session: zenoh.Session)
     policy = rig.loop.policy
     assert policy is not None
     np.testing.assert_array_equal(matrices[5], policy.new_noise(99).resample())
+
+
+def test_an_intervened_step_is_what_the_robot_did_and_is_flagged(session: zenoh.Session) -> None:
+    class Person:
+        def action(self, obs: np.ndarray, step: int) -> np.ndarray | None:
+            return np.array([0.25], np.float32) if step in (1, 2) else None
+
+    rig = Rig(session, StepEnv(), rollout_steps=5, max_steps=10, intervention=Person())
+    summary = rig.run()
+    batches = rig.batches()
+    flags = np.concatenate([b.intervened_mask for b in batches])
+    steps_in_episode = [t % EPISODE for t in range(len(flags))]
+    assert flags.tolist() == [t in (1, 2) for t in steps_in_episode]
+    recorded = np.concatenate([b.actions for b in batches])
+    np.testing.assert_array_equal(recorded[flags], np.full((int(flags.sum()), 1), 0.25, np.float32))
+    taken = np.array(rig.env.actions[: len(flags)])
+    np.testing.assert_array_equal(taken[flags], recorded[flags])  # the robot got the person's action
+    assert summary["intervened_steps"] == int(flags.sum()) and summary["takeovers"] == int(flags.sum()) // 2
