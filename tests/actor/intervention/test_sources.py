@@ -124,3 +124,20 @@ def test_the_rescuer_catches_for_a_burst_then_leaves_the_policy_alone() -> None:
     assert acted == [True, True, True, False, False, True, True, True, False, False, True, True]
     assert rescue(bottom, 12) is None  # far from the top: nothing to catch
     assert rescue(top, 0) is not None  # a new episode starts fresh
+
+
+def test_a_callable_objects_start_episode_is_called_through_the_source() -> None:
+    class Counter:
+        starts = 0
+
+        def start_episode(self) -> None:
+            self.starts += 1
+
+        def __call__(self, obs: np.ndarray, step: int) -> None:
+            return None
+
+    counter = Counter()
+    source = ScriptedSource(counter)
+    source.start_episode()
+    source.start_episode()
+    assert counter.starts == 2 and source.action(np.zeros(3), 0) is None

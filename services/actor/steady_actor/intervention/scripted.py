@@ -1,9 +1,10 @@
 """A source backed by a Python function: ``--intervene MODULE:NAME``.
 
 NAME is a function or callable object ``(obs, step) -> action | None`` (see `source.py`), imported
-from MODULE when the actor starts. Tests and simulations use it to stand in for a person (a scripted
-expert that catches the robot in some states); on a real robot it can wrap a teleoperation driver
-(a gamepad or leader-arm reader that keeps its latest command in memory and returns it).
+from MODULE when the actor starts; an object's own ``start_episode()`` is called at each reset.
+Tests and simulations use it to stand in for a person (a scripted expert that catches the robot in
+some states); on a real robot it can wrap a teleoperation driver (a gamepad or leader-arm reader
+that keeps its latest command in memory and returns it).
 """
 
 from __future__ import annotations
@@ -37,6 +38,12 @@ class ScriptedSource:
         if not callable(controller):
             raise ValueError(f"--intervene {spec!r}: {module_name} has no callable {attr!r}")
         return cls(controller, spec)
+
+    def start_episode(self) -> None:
+        """Tell the controller an episode starts, if it has a `start_episode` of its own."""
+        hook = getattr(self.controller, "start_episode", None)
+        if callable(hook):
+            hook()
 
     def action(self, obs: np.ndarray, step: int) -> np.ndarray | None:
         chosen = self.controller(obs, step)
