@@ -151,8 +151,15 @@ def steady(args: argparse.Namespace, hz: float, out: Path) -> dict[str, Any]:
         learner.stop(120)
         watcher.close()
     begin, end = first + args.settle_s, first + args.settle_s + args.duration_s
-    window = [(t, s) for t, s in watcher.status if begin <= t <= end]
-    (t0, s0), (t1, s1) = window[0], window[-1]
+    # the status messages nearest the window's ends: on a loaded machine the learner may send only one
+    # inside a short window (the smoke run's is 3 s), and one status alone measures no rate
+    statuses = list(watcher.status)
+    before = [p for p in statuses if p[0] <= begin] or statuses[:1]
+    after = [p for p in statuses if p[0] >= end] or statuses[-1:]
+    (t0, s0), (t1, s1) = before[-1], after[0]
+    if t1 <= t0:
+        raise RuntimeError(f"fewer than two learner status messages around the window ({len(statuses)})")
+    window = [(t, s) for t, s in statuses if t0 <= t <= t1]
     owed = [s.metrics.get("learner/owed_updates", 0.0) for _, s in window]
     rate = (s1.n_updates - s0.n_updates) / (t1 - t0)
     result = {
