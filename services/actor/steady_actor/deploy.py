@@ -43,7 +43,7 @@ from steady_actor.control.timing import RateKeeper
 from steady_actor.control.weights import build_policy
 from steady_actor.envs.build import make_env
 from steady_actor.envs.errors import EnvSpecError
-from steady_actor.intervention.source import InterventionSource, make_source
+from steady_actor.intervention.source import InterventionSource, checked_command, make_source
 from steady_actor.intervention.source import close as close_source
 from steady_actor.recorder import EpisodeRecorder
 
@@ -153,12 +153,7 @@ def run(
         x = np.asarray(obs, dtype=np.float32)
         command = intervention.action(x, length) if intervention is not None else None
         if command is not None:
-            command = np.asarray(command, dtype=np.float32)
-            if command.shape != low.shape or not np.isfinite(command).all():
-                raise ValueError(
-                    f"the intervention source's action {command!r} is not finite of shape {list(low.shape)}"
-                )
-            action = np.clip(command, low, high)
+            action = checked_command(command, low, high)
             intervened_steps += 1
         else:
             action = act(x)

@@ -337,19 +337,17 @@ class LoopBase:
         if chosen is None:
             self._was_intervened = False
             return None, True
-        action = np.asarray(chosen, dtype=np.float32)
-        if action.shape != self.low.shape or not np.isfinite(action).all():
-            self.safety.unsafe_input(
-                f"the intervention source's action at step {index} is not finite or has shape "
-                f"{list(action.shape)}, not {list(self.low.shape)}"
-            )
+        try:
+            action = intervention_source.checked_command(chosen, self.low, self.high)
+        except ValueError as error:
+            self.safety.unsafe_input(f"step {index}: {error}")
             return None, False
         self._intervened += 1
         self.intervened_steps += 1
         if not self._was_intervened:
             self.takeovers += 1
         self._was_intervened = True
-        return np.clip(action, self.low, self.high), True
+        return action, True
 
     def _env_step(
         self, action: np.ndarray, index: int, *, intervened: bool = False

@@ -279,7 +279,7 @@ class RolloutLoop(LoopBase):
             return
         env_action = policy.env_action(sample)
         intervened = False
-        if purpose != EVALUATE:
+        if purpose != EVALUATE and self.intervention is not None:
             override, safe = self._override(obs, self._length)
             if not safe:
                 self._stand_in(policy, version, obs, purpose)

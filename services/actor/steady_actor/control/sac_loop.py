@@ -200,7 +200,7 @@ class ControlLoop(LoopBase):
             now = self._tick()
             action = self._choose(obs, length, deterministic)
             intervened = False
-            if not deterministic:
+            if not deterministic and self.intervention is not None:  # no call per step without one
                 override, safe = self._override(obs, length)
                 if not safe:
                     break

@@ -40,6 +40,18 @@ def make_source(spec: str, low: np.ndarray, high: np.ndarray) -> InterventionSou
     )
 
 
+def checked_command(chosen: object, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """A source's answer as the action to apply: float32, clipped into ``[low, high]``; ValueError
+    when it is not finite or not of the action's shape (unsafe input for the caller to handle)."""
+    action = np.asarray(chosen, dtype=np.float32)
+    if action.shape != low.shape or not np.isfinite(action).all():
+        raise ValueError(
+            f"the intervention source's action is not finite or has shape {list(action.shape)}, "
+            f"not {list(low.shape)}"
+        )
+    return np.clip(action, low, high)
+
+
 def start_episode(source: InterventionSource) -> None:
     """Tell `source` an episode starts, if it wants to know."""
     hook = getattr(source, "start_episode", None)
