@@ -7,12 +7,16 @@ what an actor's network side does, minus the control loop: the same hello (a Zen
 `Keys.hello()` with an `ActorHello`, waiting for the learner's liveliness token first), the same
 publisher (`Keys.transitions(actor)`, `CongestionControl.BLOCK`), and for every batch a fresh
 `TransitionBatch` of `--batch-size` (64, the actor's default) encoded with
-`steady_shared.protocol.codec.encode` and put, as fast as the put returns. Figures:
+`steady_shared.protocol.codec.encode` and put, as fast as the put returns. It speaks the delivery
+protocol an actor does (incarnation 1, a resend window of 1,024 batches, `oldest_held` in every batch),
+so the learner journals, sequences and acknowledges every batch, and it subscribes to its
+acknowledgements (it resends nothing: on loopback nothing is lost). Figures:
   - sent: transitions put / time from the first to the last put, per sender and summed;
   - received: slope of the learner's `transport/transitions` counter, read from its 1 Hz
     LearnerStatus messages between 10 % and 90 % of the total; and end to end, total / (time the
     status first shows everything arrived - first put), which overstates the time by up to 1 s;
-  - the learner's final summary.json counters: transitions, lost, duplicates, rejected;
+  - the learner's final summary.json counters: transitions, lost, duplicates, rejected; the
+    acknowledgements the senders received and how many were acknowledged to their last batch;
   - the slowest single put and how many took over 1 s, and how many times Zenoh logged "Closing
     transport!" in a sender: a BLOCK put that finds no room for `wait_before_close` (5 s by default)
     tears the link down and whatever was in flight on it is lost (docs/benchmarks.md, transport).
@@ -59,6 +63,9 @@ CLOSED = "Closing transport!"
 """What Zenoh logs (at error level) when a BLOCK put found no room for `wait_before_close` (5 s by
 default) and it tears the link down; everything in flight on that link is then lost."""
 OBS_DIM, ACT_DIM = 26, 6
+INCARNATION, RESEND_WINDOW = 1, 1024
+"""Each sender speaks the actor's delivery protocol (version 3 on): an incarnation, the oldest batch it
+holds for resending, and acknowledgements back from the learner, which it counts."""
 
 
 def _hello(run_id: str, actor_id: str) -> Any:
@@ -73,6 +80,8 @@ def _hello(run_id: str, actor_id: str) -> Any:
         exploration="auto",  # whatever the run explores with
         sde_sample_freq=0,
         seed=0,
+        incarnation=INCARNATION,
+        resend_window=RESEND_WINDOW,
     )
 
 
@@ -84,7 +93,7 @@ def worker_sender(args: argparse.Namespace) -> None:
     import zenoh
     from steady_shared.protocol.codec import decode, encode
     from steady_shared.protocol.keys import Keys
-    from steady_shared.protocol.messages import HelloReply, TransitionBatch
+    from steady_shared.protocol.messages import BatchAck, HelloReply, TransitionBatch
     from steady_shared.zenoh.session import ZenohSettings, open_session
 
     zenoh.init_log_from_env_or("error")  # Zenoh's own "Closing transport!" lands in this log
@@ -99,6 +108,14 @@ def worker_sender(args: argparse.Namespace) -> None:
     publisher = session.declare_publisher(
         keys.transitions(args.actor_id), congestion_control=zenoh.CongestionControl.BLOCK
     )
+    acks = {"count": 0, "next_seq": 0}
+
+    def on_ack(sample: Any) -> None:
+        ack = decode(sample.payload.to_bytes(), expect=BatchAck)
+        acks["count"] += 1
+        acks["next_seq"] = max(acks["next_seq"], ack.next_seq)
+
+    ack_sub = session.declare_subscriber(keys.ack(args.actor_id), on_ack)
     hello = _hello(args.run_id, args.actor_id)
     if not alive.wait(60):
         raise SystemExit("learner not alive after 60 s")
@@ -136,6 +153,8 @@ def worker_sender(args: argparse.Namespace) -> None:
             next_observations=nxt,
             terminated=term,
             truncated=trunc,
+            incarnation=INCARNATION,
+            oldest_held=max(0, seq - RESEND_WINDOW + 1),
         )
         payload = encode(batch)
         put_at = time.perf_counter()
@@ -145,26 +164,25 @@ def worker_sender(args: argparse.Namespace) -> None:
         if took > slowest:
             slowest, slowest_seq = took, seq
     last = time.perf_counter()
-    print(
-        json.dumps(
-            {
-                "first_put": first,
-                "last_put": last,
-                "batches": args.batches,
-                "transitions": args.batches * n,
-                "slowest_put_s": slowest,
-                "slowest_put_seq": slowest_seq,
-                "puts_over_1s": slow_puts,
-            }
-        ),
-        flush=True,
-    )
+    result = {
+        "first_put": first,
+        "last_put": last,
+        "batches": args.batches,
+        "transitions": args.batches * n,
+        "slowest_put_s": slowest,
+        "slowest_put_seq": slowest_seq,
+        "puts_over_1s": slow_puts,
+    }
+    print(json.dumps(result), flush=True)
     # A put that returned is only queued: closing the session now would throw away what is still in
     # Zenoh's queue and the socket buffers (287 batches once, under load, counted nowhere). The parent
     # says when the learner has everything (or it gave up waiting).
     deadline = time.monotonic() + 120
     while args.release_file and not Path(args.release_file).exists() and time.monotonic() < deadline:
         time.sleep(0.05)
+    # the last line, read by the parent: the acknowledgements are all in once the learner has all
+    print(json.dumps(result | {"acks": acks["count"], "acked_next_seq": acks["next_seq"]}), flush=True)
+    ack_sub.undeclare()
     publisher.undeclare()
     alive_sub.undeclare()
     session.close()
@@ -387,6 +405,8 @@ def throughput(args: argparse.Namespace, senders: int, out: Path) -> dict[str, A
         "slowest_put_s": max(s["slowest_put_s"] for s in sent),
         "puts_over_1s": sum(s["puts_over_1s"] for s in sent),
         "transport_closed": sum(p.log_path.read_text(errors="replace").count(CLOSED) for p in procs),
+        "acks": sum(s["acks"] for s in sent),
+        "fully_acked_senders": sum(s["acked_next_seq"] == args.batches for s in sent),
     }
     print(
         f"{senders} sender(s) x {args.batches} batches of {args.batch_size}: sent {total_sent} at "
@@ -395,7 +415,8 @@ def throughput(args: argparse.Namespace, senders: int, out: Path) -> dict[str, A
         f"received {result['received_rate_10_90'] or float('nan'):,.0f}/s (10-90 % slope), "
         f"{result['received_rate_end_to_end'] or float('nan'):,.0f}/s end to end; slowest put "
         f"{result['slowest_put_s']:.2f} s, puts over 1 s {result['puts_over_1s']}, transports closed by "
-        f"Zenoh {result['transport_closed']}",
+        f"Zenoh {result['transport_closed']}; {result['acks']} acknowledgements, "
+        f"{result['fully_acked_senders']} of {senders} sender(s) acknowledged to the last batch",
         flush=True,
     )
     return result

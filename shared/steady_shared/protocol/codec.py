@@ -308,7 +308,7 @@ def _read_array(
         )
     if dtype == _BOOL and data.translate(None, b"\x00\x01"):
         raise ProtocolError("dtype", f"{path}: bool data must hold only bytes 0 and 1")
-    return np.frombuffer(data, dtype=np_dtype).reshape(shape)
+    return np.ndarray(shape, np_dtype, data)  # a read-only view of the bytes: one call, no copy
 
 
 def _require_finite(array: np.ndarray, path: str) -> None:

@@ -247,14 +247,25 @@ def test_channel_capacity_is_bounded_in_bytes_and_zenoh_gets_the_message_limit(t
     assert config.get_json("transport/link/rx/max_message_size") == "123456"
 
 
-def test_a_full_hand_over_queue_spills_into_the_log_without_blocking(tmp_path: Path) -> None:
+def spilling(
+    tmp_path: Path, batches: int
+) -> tuple[Inbox, queue.Queue[Handed], WriteAheadLog, threading.Event, FakeChannel]:
+    """An inbox with a hand-over queue of one batch and a spill, a0 admitted, `batches` waiting."""
     from steady_learner.intake.spill import Spill
 
     inbox, accepted, _, wal, stop = make(tmp_path, queue_size=1)
     inbox.spill = Spill(wal, max_batches=100)
     inbox.query_handler("hello")(FakeQuery(hello()))
     inbox.answer_queries()
-    transitions = FakeChannel([FakeSample(KEYS.transitions("a0"), batch(s)) for s in range(5)])
+    return inbox, accepted, wal, stop, FakeChannel([transition(s) for s in range(batches)])
+
+
+def transition(seq: int) -> FakeSample:
+    return FakeSample(KEYS.transitions("a0"), batch(seq))
+
+
+def test_a_full_hand_over_queue_spills_into_the_log_without_blocking(tmp_path: Path) -> None:
+    inbox, accepted, wal, stop, transitions = spilling(tmp_path, 5)
 
     def stop_when_read() -> None:
         deadline = time.monotonic() + 5
@@ -296,3 +307,24 @@ def test_a_hello_on_an_actors_own_key_must_come_from_that_actor(tmp_path: Path) 
     assert deeper.replies == [] and deeper.errors and deeper.dropped
     assert "a1" not in inbox.ingest.sequences  # the forged incarnation moved nothing
     assert inbox.ingest.counter_values()["transport/rejected/key_mismatch"] == 2
+
+
+def test_the_inbox_takes_no_batch_while_the_main_thread_reads_a_spill_back(tmp_path: Path) -> None:
+    inbox, accepted, wal, stop, transitions = spilling(tmp_path, 3)
+    spill = inbox.spill
+    assert spill is not None
+    inbox._pass(transitions, FakeChannel(), FakeChannel())  # 0 queued, 1 and 2 spilled (main stalled)
+    assert accepted.qsize() == 1 and spill.total == 2 and not transitions.items
+    transitions.items.extend(transition(s) for s in range(3, 6))
+    drained = accepted.get_nowait()[1]  # the main thread is back: the queue is empty, the spill open
+    inbox._pass(transitions, FakeChannel(), FakeChannel())
+    assert len(transitions.items) == 3 and accepted.empty()  # left with Zenoh: nothing taken
+    while (record := spill.next_record(drained)) is not None:
+        drained = record[0]
+        spill.consumed(drained, batch=True)
+    assert not spill.active
+    inbox._pass(transitions, FakeChannel(), FakeChannel())  # read back: the inbox takes again
+    assert len(transitions.items) < 3
+    assert inbox.ingest.counters["learner/spilled_batches"] >= 2
+    stop.set()
+    wal.close()

@@ -62,3 +62,32 @@ def test_flush_makes_records_readable_by_another_reader(tmp_path: Path) -> None:
     wal.flush()
     assert [b for _, _, b in WriteAheadLog(tmp_path).records()] == [b"hello"]
     wal.close()
+
+
+def test_reading_back_while_appending_goes_on_sees_every_record_once_in_order(tmp_path: Path) -> None:
+    # the spill's way of reading: each call goes on from the position the last one returned, with
+    # records appended (and segments rolled) between the reads, on one kept-open handle
+    wal = WriteAheadLog(tmp_path, segment_bytes=200)
+    start = wal.begin()
+    read: list[tuple[int, bytes]] = []
+    written = []
+
+    def read_on(after: int) -> int:
+        while (record := wal.read_after(after)) is not None:
+            after, _, body = record
+            read.append((after, body))
+        return after
+
+    after = start
+    for i in range(60):
+        body = f"record {i} ".encode() * (1 + i % 5)
+        written.append((wal.append(2, body), body))
+        if i % 7 == 6:
+            after = read_on(after)
+    after = read_on(after)
+    assert read == written
+    assert wal.read_after(after) is None  # nothing past the last record yet
+    later = wal.append(2, b"later")
+    assert wal.read_after(after) == (later, 2, b"later")  # the open handle sees what came after EOF
+    assert wal.read_after(start) == (written[0][0], 2, written[0][1])  # and it starts over anywhere
+    wal.close()

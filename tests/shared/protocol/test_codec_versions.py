@@ -131,7 +131,7 @@ def test_nothing_but_protocol_error_escapes_decode(monkeypatch: pytest.MonkeyPat
         raise OverflowError("a value numpy could not hold")
 
     data = encode(make_batch())
-    monkeypatch.setattr(np, "frombuffer", broken)
+    monkeypatch.setattr(np, "vdot", broken)  # the finiteness check of every float array
     rejected(data, "malformed", "OverflowError")
 
 

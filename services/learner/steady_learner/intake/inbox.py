@@ -7,7 +7,8 @@ log; send the acknowledgements that are due (so nothing is acknowledged before i
 hand the stored batches to the main thread through a bounded queue. While that queue is full the inbox
 leaves the batches in the log for the main thread to read back (`spill`); only when that spill is full
 too it takes nothing more from Zenoh (its channels fill, and Zenoh pushes back to the actors), while it
-keeps answering queries. Anything unexpected while handling one message is logged (rate-limited), counted
+keeps answering queries; once the main thread reads the spill back, the inbox takes no batch until it
+is read (`_takes_batches`). Anything unexpected while handling one message is logged (rate-limited), counted
 ``learner/internal_errors``, and the loop goes on.
 
 It polls the channels (sleeping 0.5 ms when all are empty) rather than taking a Python callback per
@@ -153,7 +154,7 @@ class Inbox:
         busy = self.answer_queries()
         handed: list[Handed] = []
         marks: dict[str, tuple[int, int]] = {}
-        for _ in range(BATCHES_PER_PASS):
+        for _ in range(BATCHES_PER_PASS if self._takes_batches() else 0):
             sample = transitions.try_recv()
             if sample is None:
                 break
@@ -175,6 +176,16 @@ class Inbox:
             with self._marks_lock:  # after the hand-over: every batch below a mark is queued or spilled
                 self._marks.update(marks)
         return busy
+
+    def _takes_batches(self) -> bool:
+        """False while the main thread reads a spill back (the spill is open and the hand-over queue
+        it drained first is empty): the inbox then takes no batch until the spill is read, so the two
+        threads do not share the interpreter between new batches and the spilled ones. Otherwise the
+        main thread, which reads and decodes each spilled batch again, would stay behind for as long
+        as the actors send at full rate, and every batch would take the slower way through the log
+        (measured: issue 17, docs/benchmarks.md). While the main thread is stalled (the queue is
+        full) the inbox goes on taking and spilling, so a stall does not block the actors."""
+        return self.spill is None or not (self.spill.active and self._accepted.empty())
 
     def seed_marks(self, marks: dict[str, tuple[int, int]]) -> None:
         """Start from the marks of what a restarted learner restored (its checkpoint and write-ahead
@@ -231,6 +242,7 @@ class Inbox:
                     except queue.Full:
                         pass
                 if self.spill is not None and self.spill.add(item[1]):
+                    self.ingest.count("learner/spilled_batches")
                     break
                 self.answer_queries()
                 self._acks.flush(time.monotonic())

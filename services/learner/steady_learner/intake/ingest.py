@@ -29,6 +29,7 @@ from steady_shared.ratelog import RateLimitedLog
 
 from steady_learner.intake.bounds import OutOfBounds, ValueBounds
 from steady_learner.intake.run_bounds import RunBounds
+from steady_learner.intake.screen import BatchScreen
 from steady_learner.intake.sequence import (
     ActorSequence,
     Decision,
@@ -146,6 +147,7 @@ class Ingest:
         """Sequence state of every actor id the run ever admitted (restored from checkpoints)."""
         self.counters: Counter[str] = Counter()
         self._position = -1
+        self._screen: BatchScreen | None = None
         self._lock = threading.RLock()
         self._log = RateLimitedLog(log)
 
@@ -301,7 +303,7 @@ class Ingest:
                     "out_of_order", f"{who}: batch {batch.seq} dropped, waiting for {state.next_seq}"
                 )
                 return Intake(ack=self._ack(batch, state, gap=True, urgent=True))
-            problem = self._content_problem(batch)
+            problem, largest_reward = self._content_problem(batch)
             record = RECORD_REFUSED if problem else RECORD_BATCH
             if self.journal is not None:
                 body = f"{problem[0]}\n".encode() + payload if problem else payload
@@ -310,7 +312,7 @@ class Ingest:
                 except OSError as error:
                     self._reject("journal_error", f"{who}: batch {batch.seq} not stored: {error}")
                     return Intake()
-            stored = self._commit(state, batch, verdict, problem)
+            stored = self._commit(state, batch, verdict, problem, largest_reward)
             state.heard_at = int(now)
             return Intake(
                 batch=batch if stored else None,
@@ -318,22 +320,47 @@ class Ingest:
                 ack=self._ack(batch, state) if v3 else None,
             )
 
-    def _content_problem(self, batch: TransitionBatch) -> tuple[str, str] | None:
-        """(kind, message) if the batch's content does not fit this run, else None."""
+    def _content_problem(self, batch: TransitionBatch) -> tuple[tuple[str, str] | None, float | None]:
+        """(kind, message) if the batch's content does not fit this run, else None; and the largest
+        reward magnitude when the screen found it. The screen passes almost every batch; one it does
+        not pass is judged by the exact checks, which name what is wrong."""
         assert self.observation_space is not None and self.action_space is not None
-        # an on-policy run's actions are unclipped samples: only their magnitude is bounded
-        tolerance = ACTION_TOLERANCE if self.bounds.actions_in_space else math.inf
+        screen = self._batch_screen(self.observation_space, self.action_space)
+        largest = screen.passes(batch, min(self.bounds.max_abs_reward, self.run_bounds.reward_bound()))
+        if largest is not None:
+            return None, largest
         try:
             check_batch_against_spaces(
-                batch, self.observation_space, self.action_space, action_tolerance=tolerance
+                batch, self.observation_space, self.action_space, action_tolerance=self._action_tolerance()
             )
             self.bounds.check(batch)
             self.run_bounds.check(batch, self.observation_space)
         except ProtocolError as error:
-            return error.kind, str(error)
+            return (error.kind, str(error)), None
         except OutOfBounds as error:
-            return error.kind, str(error)
-        return None
+            return (error.kind, str(error)), None
+        return None, None
+
+    def _action_tolerance(self) -> float:
+        # an on-policy run's actions are unclipped samples: only their magnitude is bounded
+        return ACTION_TOLERANCE if self.bounds.actions_in_space else math.inf
+
+    def _batch_screen(self, observation_space: BoxSpace, action_space: BoxSpace) -> BatchScreen:
+        screen = self._screen
+        if (
+            screen is None
+            or screen.observation_space is not observation_space
+            or (screen.action_space is not action_space)
+        ):
+            screen = self._screen = BatchScreen(
+                observation_space,
+                action_space,
+                observation_window=self.run_bounds.observation_window(observation_space),
+                max_abs_observation=self.bounds.max_abs_observation,
+                max_abs_action=self.bounds.max_abs_action,
+                action_tolerance=self._action_tolerance(),
+            )
+        return screen
 
     def _commit(
         self,
@@ -341,6 +368,7 @@ class Ingest:
         batch: TransitionBatch,
         verdict: Verdict,
         problem: tuple[str, str] | None,
+        largest_reward: float | None = None,
     ) -> bool:
         """Advance the sequence for a journaled batch and count it; True if it is stored."""
         who = f"actor {batch.actor_id}"
@@ -356,7 +384,7 @@ class Ingest:
             self.counters["transport/rejected_transitions"] += batch.size
             return False
         state.transitions += batch.size
-        self.run_bounds.learn(batch)
+        self.run_bounds.learn(batch, largest_reward)
         self.counters["transport/transitions"] += batch.size
         self.counters["transport/batches"] += 1
         return True

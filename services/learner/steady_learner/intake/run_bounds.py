@@ -60,7 +60,9 @@ class RunBounds:
         self._window: tuple[np.ndarray, np.ndarray] | None = None
         self._space: BoxSpace | None = None
 
-    def _observation_window(self, space: BoxSpace) -> tuple[np.ndarray, np.ndarray]:
+    def observation_window(self, space: BoxSpace) -> tuple[np.ndarray, np.ndarray]:
+        """Per-element (low, high), float64, that observations of this space must lie in (infinite
+        for unbounded elements, and for all with ``observation_slack`` inf)."""
         if self._space is not space:
             low, high = space.low.astype(np.float64), space.high.astype(np.float64)
             with np.errstate(invalid="ignore", over="ignore"):
@@ -81,7 +83,7 @@ class RunBounds:
     def check(self, batch: TransitionBatch, observation_space: BoxSpace) -> None:
         """Raise OutOfBounds (with its kind) if the batch leaves the run's window."""
         if not math.isinf(self.observation_slack):
-            lo, hi = self._observation_window(observation_space)
+            lo, hi = self.observation_window(observation_space)
             for field in ("observations", "next_observations"):
                 values = getattr(batch, field)
                 outside = (values < lo) | (values > hi)
@@ -109,8 +111,11 @@ class RunBounds:
         self.reward_scale = max(0.0, float(saved.get("reward_scale", 0.0)))
         self.seen = max(0, int(saved.get("seen", 0)))
 
-    def learn(self, batch: TransitionBatch) -> None:
-        """A stored batch: its rewards are part of the run's scale."""
-        if batch.rewards.size:
-            self.reward_scale = max(self.reward_scale, float(np.abs(batch.rewards).max()))
+    def learn(self, batch: TransitionBatch, largest_reward: float | None = None) -> None:
+        """A stored batch: its rewards are part of the run's scale (`largest_reward`: their largest
+        magnitude, when the caller has it already)."""
+        if largest_reward is None and batch.rewards.size:
+            largest_reward = float(np.abs(batch.rewards).max())
+        if largest_reward is not None:
+            self.reward_scale = max(self.reward_scale, largest_reward)
         self.seen += batch.size

@@ -19,6 +19,7 @@ import threading
 import zlib
 from collections.abc import Iterator
 from pathlib import Path
+from typing import BinaryIO
 
 log = logging.getLogger(__name__)
 
@@ -27,6 +28,7 @@ HEADER = struct.Struct("<IIB")
 SUFFIX = ".wal"
 DEFAULT_SEGMENT_BYTES = 64 * 1024 * 1024
 MAX_RECORD_BYTES = 1 << 30
+READ_BUFFER_BYTES = 1 << 20
 
 
 def position(segment: int, offset: int) -> int:
@@ -51,6 +53,9 @@ class WriteAheadLog:
         self._segment = -1
         self._offset = 0
         self._dirty = False
+        self._read_handle: BinaryIO | None = None
+        self._read_at = -1
+        """Where `_read_handle` (the reader of `read_after`, one thread's) stands, as a position."""
         directory.mkdir(parents=True, exist_ok=True)
 
     # -- reading (before appending starts) -------------------------------------------------------
@@ -104,24 +109,46 @@ class WriteAheadLog:
     def read_after(self, pos: int) -> tuple[int, int, bytes] | None:
         """The one record that starts at ``pos`` (a position this process wrote and flushed), or the
         first record of the next segment when ``pos`` ends its segment; None if there is none yet.
-        For reading back while appending goes on: nothing is truncated."""
+        For reading back while appending goes on: nothing is truncated. Reading on from the position
+        the last call returned uses the file handle that call left open (one buffered sequential read
+        per record instead of an open, a seek and two reads: the main thread reads spilled batches
+        back this way, as fast as the inbox writes them)."""
         segment, offset = split(pos)
         for _ in range(2):
-            path = self._path(segment)
-            try:
-                with path.open("rb") as handle:
-                    handle.seek(offset)
-                    header = handle.read(HEADER.size)
-                    if len(header) == HEADER.size:
-                        length, crc, kind = HEADER.unpack(header)
-                        payload = handle.read(length)
-                        if len(payload) != length or zlib.crc32(payload, zlib.crc32(bytes([kind]))) != crc:
-                            return None
-                        return position(segment, offset + HEADER.size + length), kind, payload
-            except FileNotFoundError:
+            handle = self._reader(segment, offset)
+            if handle is None:
                 return None
+            header = handle.read(HEADER.size)
+            if len(header) == HEADER.size:
+                length, crc, kind = HEADER.unpack(header)
+                payload = handle.read(length)
+                if len(payload) != length or zlib.crc32(payload, zlib.crc32(bytes([kind]))) != crc:
+                    self._close_reader()  # not (wholly) written yet: read it afresh next time
+                    return None
+                end = offset + HEADER.size + length
+                self._read_at = position(segment, end)
+                return self._read_at, kind, payload
+            self._close_reader()
             segment, offset = segment + 1, 0
         return None
+
+    def _reader(self, segment: int, offset: int) -> BinaryIO | None:
+        """A read handle on ``segment`` placed at ``offset`` (the open one when it is there already)."""
+        if self._read_handle is not None and self._read_at == position(segment, offset):
+            return self._read_handle
+        self._close_reader()
+        try:
+            handle = self._path(segment).open("rb", buffering=READ_BUFFER_BYTES)
+        except FileNotFoundError:
+            return None
+        handle.seek(offset)
+        self._read_handle, self._read_at = handle, position(segment, offset)
+        return handle
+
+    def _close_reader(self) -> None:
+        if self._read_handle is not None:
+            self._read_handle.close()
+        self._read_handle, self._read_at = None, -1
 
     def begin(self) -> int:
         """Open this process's first segment now; return the position before its first record."""
@@ -179,6 +206,7 @@ class WriteAheadLog:
         return deleted
 
     def close(self) -> None:
+        self._close_reader()
         with self._lock:
             if self._fd is not None:
                 if self.fsync:
