@@ -21,6 +21,7 @@ from typing import Any, ClassVar, Generic, Protocol, Self, TypeVar
 import numpy as np
 
 from steady_shared.exploration.gsde import GSDENoise, sde_std
+from steady_shared.finite import all_finite
 
 __all__ = [
     "SUPPORTED_ACTIVATIONS",
@@ -66,7 +67,7 @@ def activate(name: str, x: np.ndarray, scratch: np.ndarray) -> None:
     ``x * 0.01`` on the negative side, each branch computed exactly (``max(x,0) + f(min(x,0))``).
     """
     if name == "relu":
-        np.maximum(x, 0.0, out=x)
+        np.maximum(x, 0.0, out=x)  # (the single-observation path passes a zero array instead: faster)
     elif name == "tanh":
         np.tanh(x, out=x)
     elif name == "elu":
@@ -259,9 +260,13 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
         self._low = low
         self._high = high
         self._range = (high - low).astype(np.float32)
+        self._half_range = (np.float32(0.5) * self._range).astype(np.float32)
+        """0.5 * (high - low), exact (a power-of-two scale): the rescale's two products in one."""
+        self._ones = np.ones(action_dim, dtype=np.float32)
         self._mu_wt = np.ascontiguousarray(mu_w.T)
         self._mu_b = arrs["mu.bias"]
         self._clip_val: np.float32 | None = None  # a Hardtanh bound on the mean (SAC's clip_mean)
+        self._clip_bounds: tuple[np.ndarray, np.ndarray] | None = None  # (-clip, clip) per action
         self._sigma = (
             sde_std(
                 self._log_std,
@@ -273,7 +278,16 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
             if self._noise_dim
             else np.zeros((0, action_dim), dtype=np.float32)
         )
-        for frozen in (*arrs.values(), low, high, self._range, self._mu_wt, self._sigma):
+        for frozen in (
+            *arrs.values(),
+            low,
+            high,
+            self._range,
+            self._half_range,
+            self._ones,
+            self._mu_wt,
+            self._sigma,
+        ):
             frozen.flags.writeable = False
 
     # ------------------------------------------------------------------ what a subclass declares
@@ -399,7 +413,7 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
             raise ValueError(
                 f"observation has shape {x.shape}, expected ({self._obs_dim},) or (batch, {self._obs_dim})."
             )
-        if not np.isfinite(x).all():
+        if not all_finite(x):
             raise ValueError("observation contains NaN or inf.")
         return x
 
@@ -430,16 +444,21 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
         mu: np.ndarray = latent @ self._mu_wt if out is None else np.dot(latent, self._mu_wt, out=out)
         mu += self._mu_b
         if self._clip_val is not None:
-            # Hardtanh; two ufuncs are much cheaper than np.clip's Python-level wrapper.
-            np.maximum(mu, -self._clip_val, out=mu)
-            np.minimum(mu, self._clip_val, out=mu)
+            # Hardtanh; two ufuncs are much cheaper than np.clip's Python-level wrapper, and array
+            # operands cheaper than a scalar numpy converts at every call.
+            if self._clip_bounds is None:
+                bound = np.full(self._action_dim, self._clip_val, dtype=np.float32)
+                self._clip_bounds = (-bound, bound)
+            np.maximum(mu, self._clip_bounds[0], out=mu)
+            np.minimum(mu, self._clip_bounds[1], out=mu)
         return mu
 
     def _rescale(self, squashed: np.ndarray) -> np.ndarray:
         """``low + 0.5 * (a + 1) * (high - low)`` for ``a`` in ``[-1, 1]`` (SB3's ``unscale_action``);
         a new float32 array."""
-        action: np.ndarray = squashed + np.float32(1.0)
-        action *= np.float32(0.5)
-        action *= self._range
+        # SB3's order; 0.5 * (a + 1) * range == (a + 1) * (0.5 * range) exactly (scaling by 0.5 is
+        # exact), so one product less gives the same float32 action
+        action: np.ndarray = np.add(squashed, self._ones)
+        action *= self._half_range
         action += self._low
         return action

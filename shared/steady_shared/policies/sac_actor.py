@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from steady_shared.finite import all_finite
 from steady_shared.policies.base import (
     SUPPORTED_ACTIVATIONS,
     NumpyPolicy,
@@ -156,6 +157,9 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
             self._ls_b = np.zeros(0, dtype=np.float32)
         self._ls_wt.flags.writeable = False
         self._bufs = [np.empty(n, dtype=np.float32) for n in config.net_arch]
+        self._zeros = [np.zeros(n, dtype=np.float32) for n in config.net_arch]
+        """ReLU's other operand, as arrays: a scalar costs numpy a conversion at every call."""
+        self._relu = config.activation == "relu"
         self._scratch = [np.empty(n, dtype=np.float32) for n in config.net_arch]
         self._mu_buf = np.empty(self._action_dim, dtype=np.float32)
         self._noise_buf = np.empty(self._action_dim, dtype=np.float32)
@@ -224,10 +228,15 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
     # ------------------------------------------------------------------ forward pass
     def _latent_single(self, x: np.ndarray) -> np.ndarray:
         h = x
-        for (wt, b), buf, scratch in zip(self._hidden, self._bufs, self._scratch, strict=True):
+        for (wt, b), buf, scratch, zeros in zip(
+            self._hidden, self._bufs, self._scratch, self._zeros, strict=True
+        ):
             np.dot(h, wt, out=buf)
             buf += b
-            activate(self._config.activation, buf, scratch)
+            if self._relu:
+                np.maximum(buf, zeros, out=buf)
+            else:
+                activate(self._config.activation, buf, scratch)
             h = buf
         return h
 
@@ -237,7 +246,7 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
 
     @staticmethod
     def _checked(action: np.ndarray) -> np.ndarray:
-        if not np.isfinite(action).all():
+        if not all_finite(action):
             raise ValueError("policy produced a non-finite action (non-finite exploration matrix?).")
         return action
 

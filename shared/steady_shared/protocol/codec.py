@@ -25,6 +25,7 @@ from typing import Any, Final, Literal, TypeVar, cast, get_args, overload
 import msgpack
 import numpy as np
 
+from steady_shared.finite import all_finite
 from steady_shared.protocol.messages import (
     ID_PATTERN,
     MESSAGE_TYPES,
@@ -312,11 +313,8 @@ def _read_array(
 
 
 def _require_finite(array: np.ndarray, path: str) -> None:
-    # Fast path: the sum of squares (one BLAS dot) is finite when every value is, because NaN and +-inf
-    # propagate. It can also overflow for huge finite values, so a non-finite result is confirmed
-    # element-wise before rejecting.
-    if not math.isfinite(np.vdot(array, array)) and not (finite := np.isfinite(array)).all():
-        bad = array.size - int(np.count_nonzero(finite))
+    if not all_finite(array):
+        bad = array.size - int(np.count_nonzero(np.isfinite(array)))
         raise ProtocolError("non_finite", f"{path}: {bad} non-finite value{'s' if bad != 1 else ''}")
 
 
