@@ -1,8 +1,10 @@
-"""Throughput of on-policy sampling: env steps per second of Steady PPO with N worker processes vs
-SB3 PPO with `SubprocVecEnv(n_envs=N)` (and DummyVecEnv), same Zoo entry and budget, same run; and
-the per-rollout barrier wait of Steady's workers (p50/p99: the slowest worker's) free-running and at
-a fixed control rate (a smaller budget, `--paced-budget`). Steady's wall time runs from starting the
-learner to its exit (process starts included); SB3's is `learn()` alone.
+"""Throughput of on-policy sampling: env steps per second of Steady PPO with N worker processes vs SB3 PPO
+with `SubprocVecEnv(n_envs=N)` (and DummyVecEnv), same Zoo entry and budget, same run; and the per-
+rollout barrier wait of Steady's workers (p50/p99: the slowest worker's) free-running and at a fixed
+control rate (a smaller budget, `--paced-budget`), with the learner's side of a round (p50 over the last
+100 rounds: publish -> every fragment in, the update, the next publish; `round_timing`), and Steady's
+steps/s over its training alone (first publish to last round: `rollout/rounds_wall_s`). Steady's wall
+time runs from starting the learner to its exit (process starts included); SB3's is `learn()` alone.
 
     .venv/bin/python bench/on_policy_throughput.py --algo ppo --env Pendulum-v1 --workers 4
     .venv/bin/python bench/on_policy_throughput.py --smoke   # A2C Pendulum-v1, 2 workers, 400 steps: SMOKE
@@ -24,7 +26,13 @@ def _barrier(result: dict[str, Any]) -> dict[str, Any]:
     workers = result.get("worker_summaries", [])
     if not workers:
         return {}
+    metrics = result.get("metrics", {})
     return {
+        **{
+            f"learner_{phase}_ms_p50": metrics[f"rollout/round_{phase}_ms"]
+            for phase in ("collect", "train", "publish")
+            if f"rollout/round_{phase}_ms" in metrics
+        },
         "barrier_wait_p50_ms": max(w.get("barrier_wait_p50_ms", 0.0) for w in workers),
         "barrier_wait_p99_ms": max(w.get("barrier_wait_p99_ms", 0.0) for w in workers),
         "rollouts": sum(w.get("rollouts", 0) for w in workers),
@@ -74,6 +82,9 @@ def main(argv: list[str] | None = None) -> None:
             "wall_s": result["wall_s"],
             **_barrier(result),
         }
+        rounds_s = result.get("metrics", {}).get("rollout/rounds_wall_s")
+        if rounds_s:  # Steady's training alone, as SB3's learn() is timed
+            rows[label]["training_steps_per_s"] = result["num_timesteps"] / rounds_s
     base = rows["sb3-subproc"]["steps_per_s"]
     print(
         f"\n{args.algo} {args.env}, {args.workers} workers, {args.budget} steps (ratio to SB3 SubprocVecEnv):"
@@ -83,6 +94,15 @@ def main(argv: list[str] | None = None) -> None:
         if "barrier_wait_p50_ms" in row:
             p50, p99 = row["barrier_wait_p50_ms"], row["barrier_wait_p99_ms"]
             extra = f"  barrier wait p50 {p50:.1f} ms, p99 {p99:.1f} ms"
+            if "learner_train_ms_p50" in row:
+                collect, publish = row.get("learner_collect_ms_p50", 0), row.get("learner_publish_ms_p50", 0)
+                extra += (
+                    f"; learner per round (p50): collect {collect:.1f} ms, "
+                    f"train {row['learner_train_ms_p50']:.1f} ms, publish {publish:.1f} ms"
+                )
+        if "training_steps_per_s" in row:
+            training = row["training_steps_per_s"]
+            extra = f"  (training alone {training:.0f} steps/s, x{training / base:.2f}){extra}"
         print(f"  {label:16s} {row['steps_per_s']:9.0f} steps/s  x{row['steps_per_s'] / base:.2f}{extra}")
     write_json(
         out / "summary.json",

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from steady_shared.finite import all_finite
+
 __all__ = ["ContinuityMeter", "continuity_cost", "mean_abs_action_diff"]
 
 
@@ -78,13 +80,14 @@ class ContinuityMeter:
     left out, so the cost runs over consecutive pairs of policy steps only.
     """
 
-    __slots__ = ("_abs_sum", "_count", "_dim", "_has_prev", "_prev", "_range", "_sum")
+    __slots__ = ("_abs_sum", "_count", "_diff", "_dim", "_has_prev", "_prev", "_range", "_sum")
 
     def __init__(self, low: np.ndarray, high: np.ndarray) -> None:
         lo, hi = _bounds(low, high)
         self._dim = lo.shape[0]
         self._range = hi - lo
         self._prev = np.empty(self._dim, dtype=np.float64)
+        self._diff = np.empty(self._dim, dtype=np.float64)  # reused every step: no allocation
         self._sum = 0.0
         self._abs_sum = 0.0
         self._count = 0  # consecutive pairs of policy steps counted
@@ -103,18 +106,20 @@ class ContinuityMeter:
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (self._dim,):
             raise ValueError(f"action must have shape ({self._dim},), got {a.shape}.")
-        if not np.isfinite(a).all():
+        if not all_finite(a):
             raise ValueError("action contains NaN or inf.")
         if intervened:
             self._has_prev = False
             return
         if self._has_prev:
-            d = (a - self._prev) / self._range
+            d = self._diff
+            np.subtract(a, self._prev, out=d)
+            d /= self._range
             self._sum += float(np.dot(d, d))
-            self._abs_sum += float(np.abs(d).sum())
+            self._abs_sum += float(np.abs(d, out=d).sum())
             self._count += 1
         self._has_prev = True
-        self._prev[:] = a
+        np.copyto(self._prev, a)
 
     @property
     def transitions(self) -> int:

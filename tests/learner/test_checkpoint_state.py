@@ -44,3 +44,14 @@ def test_settings_and_algorithm_must_agree(tmp_path: Path) -> None:
     exploration = Exploration.parse("gsde")
     with pytest.raises(ValueError, match="settings ask for 'ppo' but the algorithm is 'sac'"):
         Learner(ppo, SACAlgorithm(sac, SACParams.from_zoo({}), exploration), exploration)
+
+
+def test_the_published_version_is_read_back_after_every_write_and_over_an_older_file(tmp_path: Path) -> None:
+    (tmp_path / checkpoint.PUBLISHED).write_text("1234567", encoding="utf-8")  # an older learner's file
+    published = checkpoint.PublishedVersion(tmp_path)
+    assert checkpoint.last_published(tmp_path) == 1234567
+    for version in (0, 9, 10, 2**62):
+        published.record(version)
+        assert checkpoint.last_published(tmp_path) == version  # nothing of a longer value left behind
+    published.close()
+    assert checkpoint.last_published(tmp_path / "none") == -1

@@ -96,13 +96,32 @@ def load_state(directory: Path) -> LearnerState:
         raise ValueError(f"checkpoint state {directory / STATE} is unreadable: {error}") from None
 
 
-def record_published(directory: Path, version: int) -> None:
-    """Note the newest published weights version (on every publish, not just at checkpoints), so a
-    restarted learner never reuses a version number that actors already installed."""
-    directory.mkdir(parents=True, exist_ok=True)
-    tmp = directory / f".tmp-{PUBLISHED}"
-    tmp.write_text(str(version), encoding="utf-8")
-    os.replace(tmp, directory / PUBLISHED)
+class PublishedVersion:
+    """Notes the newest published weights version (on every publish, not just at checkpoints), so a
+    restarted learner never reuses a version number that actors already installed.
+
+    One write system call per publish, on a file kept open: the version as 20 digits and a newline at
+    offset 0 (the same width every time, so nothing of a longer old value is left behind). A single
+    write of 21 bytes into one page is never torn by the process dying. Writing a temporary file and
+    renaming it over the old one, as this did before, cost 3.5 ms per publish under load (ext4 flushes
+    a file renamed over another), a sixth of an A2C round of 8 workers x 8 steps (issue 17)."""
+
+    WIDTH = 20
+
+    def __init__(self, directory: Path) -> None:
+        self.path = directory / PUBLISHED
+        self._fd: int | None = None
+
+    def record(self, version: int) -> None:
+        if self._fd is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT, 0o644)
+        os.pwrite(self._fd, f"{version:0{self.WIDTH}d}\n".encode(), 0)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 def last_published(directory: Path) -> int:

@@ -120,6 +120,7 @@ class Learner:
             else None
         )
         self.handover = Handover(self.ingest, settings.inbox_queue_batches)
+        self._published = checkpoint.PublishedVersion(settings.checkpoint_dir)
         self._wal: WriteAheadLog | None = None
         self.stats: EpisodeStats | None = None
         self._final_published = False
@@ -157,6 +158,7 @@ class Learner:
             return self._serve(session, started)
         finally:
             close_session(session)
+            self._published.close()
             if self._wal is not None:
                 self._wal.close()
 
@@ -505,7 +507,7 @@ class Learner:
         self.state.weights_version = self._publisher.publish(
             arrays, config, num_timesteps=self.algorithm.num_timesteps, n_updates=self._n_updates()
         )
-        checkpoint.record_published(self.settings.checkpoint_dir, self.state.weights_version)
+        self._published.record(self.state.weights_version)
         self.algorithm.on_published(self.state.weights_version, time.monotonic())
 
     def _save_policy(self, directory: Path) -> None:

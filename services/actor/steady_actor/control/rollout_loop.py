@@ -55,7 +55,8 @@ from steady_actor.transport.batching import Transition
 log = logging.getLogger(__name__)
 
 UNPACED_POLL_S = 0.001
-"""An unpaced worker (control_hz 0) looks for new weights this often while it waits."""
+"""An unpaced worker (control_hz 0) waiting at the barrier goes round its loop (stop, pause) at least
+this often; new weights wake it at once."""
 
 SEND, DISCARD, EVALUATE = "send", "discard", "evaluate"
 """What a step is for: a rollout's transition, a step at the discard barrier, an evaluation step."""
@@ -208,7 +209,7 @@ class RolloutLoop(LoopBase):
         """One tick of the schedule without stepping, counted like a step's (the rate goes on while
         the env is held); a short sleep when the loop is unpaced."""
         if self.settings.control_hz <= 0:
-            time.sleep(UNPACED_POLL_S)
+            self.link.wait_for_weights(UNPACED_POLL_S)  # back at once when they come
             return
         self._tick()
 

@@ -168,6 +168,8 @@ class ActorLink:
         self._weights_arrived = threading.Event()
         self._refetch = threading.Event()
         self._ready: Ready | None = None
+        self._ready_event = threading.Event()
+        """Set while `_ready` holds weights not yet taken (under `_ready_lock`): waiters wake at once."""
         self.algorithm = "sac"
         """The run's algorithm (from the accepted hello reply): which policy the weights build."""
         self._ready_lock = threading.Lock()
@@ -512,22 +514,25 @@ class ActorLink:
             if weights.version > self._newest_version:
                 self._newest_version = weights.version
                 self._ready = ready
+                self._ready_event.set()
 
     def take_weights(self) -> Ready | None:
         """The newest decoded weights not yet taken (policy, weights, obs normalizer), or None."""
         with self._ready_lock:
             ready, self._ready = self._ready, None
+            self._ready_event.clear()
         return ready
 
     def wait_for_weights(self, timeout_s: float, stop: threading.Event | None = None) -> bool:
-        """Block (startup and episode boundaries only) until decoded weights are ready; False after
-        `timeout_s`, or at once when `stop` is set."""
+        """Block until decoded weights are ready (returning as soon as they are); False after
+        `timeout_s`, or (checked every 2 ms) once `stop` is set."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not (stop is not None and stop.is_set()):
-            with self._ready_lock:
-                if self._ready is not None:
-                    return True
-            time.sleep(0.002)
+        while not (stop is not None and stop.is_set()):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            if self._ready_event.wait(min(left, 0.002)):
+                return True
         return False
 
     # -- shutdown --------------------------------------------------------------------------------

@@ -52,6 +52,7 @@ from steady_learner.on_policy.fragments import FragmentCollector, Round
 from steady_learner.on_policy.guard import OnPolicyGuard
 from steady_learner.on_policy.policy_steps import policy_steps
 from steady_learner.on_policy.rollout_buffer import fill_rollout_buffer, normalize_round, stack_round
+from steady_learner.on_policy.round_timing import RoundTiming
 from steady_learner.settings import LearnerSettings
 
 __all__ = ["OnPolicyAlgorithm"]
@@ -109,6 +110,7 @@ class OnPolicyAlgorithm(Algorithm):
         self._train_metrics: dict[str, float] = {}
         self._round_opened = 0.0
         """When the current round's version was published (the `now` of `on_published`)."""
+        self.timing = RoundTiming()
 
     # -- what the run is -------------------------------------------------------------------------
     @property
@@ -284,6 +286,7 @@ class OnPolicyAlgorithm(Algorithm):
         self._incarnations.update({f.actor_id: f.incarnation for f in taken.fragments})
         self._record_metrics(taken, finite)
         self._train_metrics["rollout/last_round_s"] = max(0.0, now - self._round_opened)
+        self.timing.trained(self._round_opened, now, self._clock())
         self._publish_pending = True
         return True
 
@@ -322,6 +325,7 @@ class OnPolicyAlgorithm(Algorithm):
     def on_published(self, version: int, now: float) -> None:
         """Version `version` went out: its round opens (everything older is stale from now)."""
         self._publish_pending = False
+        self.timing.published(now)
         self._round_opened = now
         self.collector.open_round(version)
 
@@ -329,6 +333,7 @@ class OnPolicyAlgorithm(Algorithm):
         waiting = self.collector.version is not None
         return {
             **self._train_metrics,
+            **self.timing.metrics(),
             "rollout/complete_workers": float(len(self.collector.complete_workers()) if waiting else 0),
             "rollout/open_fragments": float(self.collector.open_fragments()),
             "rollout/held_transitions": float(sum(self.collector.held_transitions().values())),

@@ -65,7 +65,11 @@ class OnPolicyGuard:
             value = values.get(name)
             if value is not None and not math.isfinite(float(value)):
                 return f"{name} = {value}"
-        for name, parameter in self.model.policy.named_parameters():
+        named = list(self.model.policy.named_parameters())
+        with torch.no_grad():  # one test over every parameter; which one, only when it fails
+            if bool(torch.isfinite(torch.cat([p.reshape(-1) for _, p in named])).all()):
+                return None
+        for name, parameter in named:
             if not torch.isfinite(parameter).all():
                 return f"parameter {name} is not finite"
         return None
