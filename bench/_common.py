@@ -208,7 +208,8 @@ class RunWatcher:
     progress view does.
     """
 
-    def __init__(self, run_id: str, port: int) -> None:
+    def __init__(self, run_id: str, port: int, *, zenoh_settings: Any = None) -> None:
+        """`zenoh_settings`: how else to reach the run (a router's client), instead of the port."""
         from steady_shared.protocol.keys import Keys
         from steady_shared.zenoh.session import ZenohSettings, open_session
 
@@ -216,7 +217,8 @@ class RunWatcher:
         self.status: list[tuple[float, Any]] = []
         self.episodes: list[tuple[float, Any]] = []
         self._lock = threading.Lock()
-        self.session = open_session(ZenohSettings(connect=(endpoint(port),), listen=("tcp/127.0.0.1:0",)))
+        settings = zenoh_settings or ZenohSettings(connect=(endpoint(port),), listen=("tcp/127.0.0.1:0",))
+        self.session = open_session(settings)
         self._subs = [
             self.session.declare_subscriber(self.keys.learner_status(), self._on_status),
             self.session.declare_subscriber(self.keys.episodes_any(), self._on_episode),

@@ -29,6 +29,13 @@ def main(argv: list[str] | None = None) -> int:
         metavar="ENDPOINT",
         help="Endpoint to listen on (default tcp/0.0.0.0:7447).",
     )
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="Another router to connect to (repeatable): routers meshed across sites or machines.",
+    )
     parser.add_argument("--config", default=None, metavar="FILE", help="A json5 Zenoh config (TLS, ACL...).")
     parser.add_argument(
         "--security",
@@ -43,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
         settings = ZenohSettings(
             mode="router",
             listen=tuple(args.listen or ["tcp/0.0.0.0:7447"]),
+            connect=tuple(args.connect),
             config_file=args.config,
             security=args.security,
         )
@@ -55,8 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     session = zenoh.open(config)
     try:
         log.info(
-            "routing on %s%s",
+            "routing on %s%s%s",
             ", ".join(settings.endpoints(settings.listen)),
+            f", connected to {', '.join(settings.endpoints(settings.connect))}" if settings.connect else "",
             f" (secured by {args.security})" if args.security else "",
         )
         stop.wait()
