@@ -21,8 +21,9 @@ Figures per (topology, N), over `--seconds` of steady state after every robot jo
   - weights fan-out: `--publishes` PolicyWeights of a [256, 256] SAC actor (270 KB) put by the bench
     on the run's weights key, `--interval-s` apart; latency = the last robot's policy built (the
     link's receiver thread, `ActorLink._store_weights`) - the put, p50 / p99 over the publishes;
-  - e-stop path: `--commands` stamped pause commands (then resume) on the run's command key, the
-    path an e-stop takes (one subscriber, one decode, one freshness check); latency = the last robot's
+  - e-stop path: `--commands` stamped pause commands (then resume) on the run's command key, put as
+    the api puts them (`steady_shared.zenoh.qos`), the path an e-stop takes (one subscriber, one
+    decode, one freshness check); latency = the last robot's
     `paused` set - the put, p50 / p99; then one real estop, and how long until every robot had it.
 All robots run on this machine and stamp `time.perf_counter()` (CLOCK_MONOTONIC, shared by
 processes on Linux), so latencies are one clock's differences.
@@ -238,6 +239,7 @@ def run_one(args: argparse.Namespace, topology: str, robots: int, out: Path) -> 
     from steady_shared.protocol.freshness import CommandIssuer
     from steady_shared.protocol.keys import Keys
     from steady_shared.protocol.messages import Command
+    from steady_shared.zenoh.qos import command_qos
     from steady_shared.zenoh.session import ZenohSettings
 
     run_id = f"fleet-{topology}-{robots}-{int(time.time())}"
@@ -336,20 +338,17 @@ def run_one(args: argparse.Namespace, topology: str, robots: int, out: Path) -> 
             published[version] = started
             time.sleep(args.interval_s)
         issuer = CommandIssuer("bench")
-        commands = session.declare_publisher(
-            keys.commands(), congestion_control=zenoh.CongestionControl.BLOCK
-        )
         sent: dict[int, float] = {}
         for _ in range(args.commands):
             for name in ("pause", "resume"):
                 command = issuer.stamp(Command(run_id=run_id, command=name, reason="bench: the e-stop path"))
                 if name == "pause":
                     sent[command.issuer_seq] = time.perf_counter()
-                commands.put(encode(command))
+                session.put(keys.commands(), encode(command), **command_qos(name))  # as the api does
                 time.sleep(args.interval_s / 2)
         estop = issuer.stamp(Command(run_id=run_id, command="estop", reason="bench: end"))
         estop_sent = time.perf_counter()
-        commands.put(encode(estop))
+        session.put(keys.commands(), encode(estop), **command_qos("estop"))
         time.sleep(1.0)
     finally:
         for _, files in hosts:

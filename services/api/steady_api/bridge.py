@@ -24,6 +24,7 @@ from steady_shared.protocol.codec import encode
 from steady_shared.protocol.freshness import CommandIssuer
 from steady_shared.protocol.keys import Keys
 from steady_shared.protocol.messages import Command
+from steady_shared.zenoh.qos import command_qos
 from steady_shared.zenoh.session import ZenohSettings, open_session
 
 from steady_api.settings import ApiSettings
@@ -202,12 +203,6 @@ class ZenohBridge:
         message = Command(run_id=run_id, command=command, reason=reason, actor_id=actor_id, seed=seed)
         copies = [self.issuer.stamp(message), *([message] if command == "estop" else [])]
         for copy in copies:
-            session.put(
-                Keys(run_id).commands(),
-                encode(copy),
-                congestion_control=zenoh.CongestionControl.BLOCK,
-                priority=zenoh.Priority.REAL_TIME if command == "estop" else zenoh.Priority.INTERACTIVE_HIGH,
-                express=True,
-            )
+            session.put(Keys(run_id).commands(), encode(copy), **command_qos(command))
         self.telemetry.commands.labels(command).inc()
         return True

@@ -43,6 +43,7 @@ from steady_shared.protocol.messages import (
     LearnerStatus,
     PolicyWeights,
 )
+from steady_shared.zenoh.qos import command_qos
 from steady_shared.zenoh.session import close_session, open_session
 
 from steady_learner import checkpoint
@@ -167,9 +168,7 @@ class Learner:
         weights_pub = session.declare_publisher(
             keys.weights(), congestion_control=zenoh.CongestionControl.BLOCK
         )
-        self._commands = session.declare_publisher(
-            keys.commands(), congestion_control=zenoh.CongestionControl.BLOCK
-        )
+        self._commands = session.declare_publisher(keys.commands(), **command_qos("stop"))  # stop, evaluate
         # status is "latest wins" monitoring: DROP, so a slow monitor never holds up training
         self._status = session.declare_publisher(
             keys.learner_status(), congestion_control=zenoh.CongestionControl.DROP

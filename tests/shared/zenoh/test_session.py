@@ -78,3 +78,14 @@ def test_a_close_that_times_out_is_said_not_raised(capsys: pytest.CaptureFixture
 
     close_session(Stuck())  # type: ignore[arg-type]
     assert "closing the zenoh session failed (close operation timed out!)" in capsys.readouterr().err
+
+
+def test_commands_go_ahead_of_the_data_and_an_estop_first() -> None:
+    import zenoh
+    from steady_shared.zenoh.qos import command_qos
+
+    for command in ("stop", "pause", "resume", "evaluate", "reseed"):
+        assert command_qos(command)["priority"] == zenoh.Priority.INTERACTIVE_HIGH
+    estop = command_qos("estop")
+    assert estop["priority"] == zenoh.Priority.REAL_TIME and estop["express"] is True
+    assert estop["congestion_control"] == zenoh.CongestionControl.BLOCK  # never dropped
