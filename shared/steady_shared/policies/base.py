@@ -46,6 +46,9 @@ _ERF = np.frompyfunc(math.erf, 1, 1)
 # exp(-x) for x below this would overflow float32; SiLU is ~0 there anyway (x * e^x < 1e-33).
 _SILU_EXP_CAP = np.float32(80.0)
 _LEAKY_SLOPE = np.float32(0.01)
+_ZERO = np.zeros((), dtype=np.float32)
+"""0 as a 0-d array: numpy converts a Python scalar operand at every call (1.1 us against 0.7 us for
+``maximum`` on 300 elements), and the float32 result is the same."""
 
 
 def float32_array(name: str, value: object) -> np.ndarray:
@@ -67,18 +70,18 @@ def activate(name: str, x: np.ndarray, scratch: np.ndarray) -> None:
     ``x * 0.01`` on the negative side, each branch computed exactly (``max(x,0) + f(min(x,0))``).
     """
     if name == "relu":
-        np.maximum(x, 0.0, out=x)  # (the single-observation path passes a zero array instead: faster)
+        np.maximum(x, _ZERO, out=x)
     elif name == "tanh":
         np.tanh(x, out=x)
     elif name == "elu":
-        np.minimum(x, 0.0, out=scratch)
+        np.minimum(x, _ZERO, out=scratch)
         np.expm1(scratch, out=scratch)
-        np.maximum(x, 0.0, out=x)
+        np.maximum(x, _ZERO, out=x)
         x += scratch
     elif name == "leaky_relu":
-        np.minimum(x, 0.0, out=scratch)
+        np.minimum(x, _ZERO, out=scratch)
         scratch *= _LEAKY_SLOPE
-        np.maximum(x, 0.0, out=x)
+        np.maximum(x, _ZERO, out=x)
         x += scratch
     elif name == "silu":
         np.negative(x, out=scratch)

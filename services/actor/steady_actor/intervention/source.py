@@ -16,6 +16,7 @@ from __future__ import annotations
 from typing import Protocol
 
 import numpy as np
+from steady_shared.finite import all_finite
 
 
 class InterventionSource(Protocol):
@@ -44,7 +45,7 @@ def checked_command(chosen: object, low: np.ndarray, high: np.ndarray) -> np.nda
     """A source's answer as the action to apply: float32, clipped into ``[low, high]``; ValueError
     when it is not finite or not of the action's shape (unsafe input for the caller to handle)."""
     action = np.asarray(chosen, dtype=np.float32)
-    if action.shape != low.shape or not np.isfinite(action).all():
+    if action.shape != low.shape or not all_finite(action):
         raise ValueError(
             f"the intervention source's action is not finite or has shape {list(action.shape)}, "
             f"not {list(low.shape)}"
