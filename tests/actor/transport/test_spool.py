@@ -217,6 +217,26 @@ def test_acks_for_unpublished_numbers_or_another_incarnation_are_ignored() -> No
     assert len(spool) == 2
 
 
+def test_an_ack_that_overtakes_the_put_counts() -> None:
+    """The learner's ack can arrive (another thread) while the put of its batch has not returned:
+    it must forget the batch, not be ignored (the run's last batch would wait out the ack timeout
+    and go twice); and a number that is not being put stays refused."""
+    spool, clock = Spool(10, 10**6), Clock()
+    delivery = Delivery(spool, INCARNATION, clock=clock)
+    delivery.on_accepted(reply(0))
+    fill(spool, 2)
+    held, generation = delivery.next()  # type: ignore[misc]
+    delivery.publishing(held)
+    delivery.on_ack(ack(2))  # 1 is not being put: forged or confused
+    delivery.on_ack(ack(1))  # the put of 0 has not returned yet
+    delivery.published(held, generation)
+    assert delivery.ignored_acks == 1 and spool.oldest_held == 1 and len(spool) == 1
+    assert delivery.resent_batches == 0 and publish_all(delivery) == [1]
+    clock.now += 10 * delivery.ack_timeout_s
+    delivery.on_ack(ack(2))
+    assert delivery.done() and not delivery.check_timeout()
+
+
 def test_a_version_2_learner_gets_each_batch_once_and_nothing_is_held() -> None:
     spool = Spool(10, 10**6)
     delivery = Delivery(spool, INCARNATION, clock=Clock())

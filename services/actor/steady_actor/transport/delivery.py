@@ -56,6 +56,8 @@ class Delivery:
         self._generation = 0
         self._high_water = -1
         """The highest seq ever published (a publish at or below it is a resend)."""
+        self._publishing = -1
+        """The seq being put now (`publishing`): its ack may come back before `published` is called."""
         self._last_progress = 0.0
         self._timeout_s = ack_timeout_s
         self._last_gap_rewind = -1e9
@@ -86,7 +88,8 @@ class Delivery:
 
     def on_ack(self, ack: BatchAck) -> None:
         with self._lock:
-            if not self.acks or ack.incarnation != self.incarnation or ack.next_seq > self._high_water + 1:
+            highest = max(self._high_water, self._publishing)
+            if not self.acks or ack.incarnation != self.incarnation or ack.next_seq > highest + 1:
                 self.ignored_acks += 1
                 return
             now = self._clock()
@@ -133,9 +136,17 @@ class Delivery:
         held = self.spool.first_from(seq, timeout)
         return (held, generation) if held is not None else None
 
+    def publishing(self, held: Held) -> None:
+        """`held` is being put now: the learner may acknowledge it (on the link's receiving thread)
+        before the put returns and `published` is called, and that ack must count, or the last batch
+        of a run would wait out the ack timeout and be sent twice (seen: issue 17)."""
+        with self._lock:
+            self._publishing = held.seq
+
     def published(self, held: Held, generation: int) -> None:
         """`held` went out; move the cursor past it unless an ack or a rewind moved it meanwhile."""
         with self._lock:
+            self._publishing = -1
             self.published_batches += 1
             if held.seq <= self._high_water:
                 self.resent_batches += 1

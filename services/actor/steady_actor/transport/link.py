@@ -359,6 +359,7 @@ class ActorLink:
             held, generation = ready
             try:
                 held = self._current(held)
+                self.delivery.publishing(held)
                 self._publisher.put(held.data)
             except Exception as error:
                 self._log.warning("send", f"publishing batch {held.seq} failed, will retry: {error}")
