@@ -39,11 +39,21 @@ def test_stops_are_repeated_every_second_and_spare_evaluators_while_they_score()
     run = control()
     first = run.stops(100.0, evaluating=True, train_actors=["a0", "a1"], total_timesteps=10)
     assert [c.actor_id for c in first] == ["a0", "a1"]
-    assert run.stops(100.0 + STOP_EVERY_S / 2, evaluating=False, train_actors=[], total_timesteps=10) == []
-    everyone = run.stops(100.0 + STOP_EVERY_S, evaluating=False, train_actors=[], total_timesteps=10)
+    half = 100.0 + STOP_EVERY_S / 2
+    assert run.stops(half, evaluating=True, train_actors=["a0", "a1"], total_timesteps=10) == []
+    again = run.stops(100.0 + STOP_EVERY_S, evaluating=True, train_actors=["a0", "a1"], total_timesteps=10)
+    assert [c.actor_id for c in again] == ["a0", "a1"]
+
+
+def test_the_evaluation_ending_stops_everyone_at_once() -> None:
+    """Not a second after the training actors' last stop: the run's end waits for nobody."""
+    run = control()
+    run.stops(100.0, evaluating=True, train_actors=["a0"], total_timesteps=10)
+    everyone = run.stops(100.0 + STOP_EVERY_S / 10, evaluating=False, train_actors=[], total_timesteps=10)
     assert [(c.actor_id, c.command, c.reason) for c in everyone] == [
         ("", "stop", "budget of 10 steps reached")
     ]
+    assert run.stops(100.0 + STOP_EVERY_S / 5, evaluating=False, train_actors=[], total_timesteps=10) == []
 
 
 def test_the_final_evaluation_is_waited_for_until_done_or_timed_out() -> None:

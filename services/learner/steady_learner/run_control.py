@@ -25,6 +25,7 @@ class RunControl:
         """Why a command asked the run to finish early ("" while none did)."""
         self._done_at: float | None = None
         self._stop_sent_at = -1e9
+        self._stop_targets: list[str] = []
 
     def on_command(self, command: Command, *, num_timesteps: int, total_timesteps: int) -> None:
         """Stop and estop finish the run the same graceful way as the budget (actors stop, their data
@@ -72,11 +73,12 @@ class RunControl:
     def stops(
         self, now: float, *, evaluating: bool, train_actors: list[str], total_timesteps: int
     ) -> list[Command]:
-        """The stop commands due now (none until `STOP_EVERY_S` after the last): every actor, or while
-        the final evaluation runs, only the training actors."""
-        if now - self._stop_sent_at < STOP_EVERY_S:
-            return []
-        self._stop_sent_at = now
-        reason = self.reason(total_timesteps)
+        """The stop commands due now: every actor, or while the final evaluation runs, only the
+        training actors. The same stops are repeated every `STOP_EVERY_S`; new targets (the final
+        evaluation ended: now everyone) are stopped at once, so the run does not wait a second more."""
         targets = train_actors if evaluating else [""]
+        if now - self._stop_sent_at < STOP_EVERY_S and targets == self._stop_targets:
+            return []
+        self._stop_sent_at, self._stop_targets = now, targets
+        reason = self.reason(total_timesteps)
         return [Command(run_id=self.run_id, command="stop", reason=reason, actor_id=a) for a in targets]
