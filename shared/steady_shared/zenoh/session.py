@@ -35,8 +35,12 @@ ROUTER_DEFAULT_LISTEN = "tcp/[::]:7447"
 """Zenoh's default for a router without listen endpoints (steady-router's own default is
 tcp/0.0.0.0:7447)."""
 CLIENT_CONNECT_TIMEOUT_MS = 15_000
-"""How long a client's `open` keeps trying its router (retrying as CLIENT_CONNECT_RETRY says)."""
-CLIENT_CONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 2000, "period_increase_factor": 2}
+"""How long a client's `open` keeps trying its router (retrying as CONNECT_RETRY says)."""
+CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
+"""How often a session tries its connect endpoints again while they refuse (at start, and after a
+lost link). Zenoh's default, 1 s doubling up to 4 s, kept every worker of a run started beside its
+learner waiting 0.5-4 s after the learner was up (measured: issue 17); a refused TCP connect twice a
+second costs nothing."""
 """A client's Zenoh password (never a flag: flags show in `ps`); the api hands a robot its own."""
 
 BLOCK_WAIT_KEY = "transport/link/tx/queue/congestion_control/block/wait_before_close"
@@ -124,16 +128,15 @@ class ZenohSettings:
             )
             config.insert_json5("access_control", json.dumps(access_control(list(folder.users))))
 
-    @staticmethod
-    def _client_connect_retry(config: zenoh.Config) -> None:
-        """A client keeps trying its router for up to CLIENT_CONNECT_TIMEOUT_MS before `open` fails
-        (Zenoh's client default is one attempt: a router that is still starting, restarting or
-        briefly refusing would end the process at once). A config file's own timeout wins."""
+    def _connect_retry(self, config: zenoh.Config) -> None:
+        """Connect endpoints are tried again every CONNECT_RETRY; a client keeps trying its router
+        for up to CLIENT_CONNECT_TIMEOUT_MS before `open` fails (Zenoh's client default is one
+        attempt: a router that is still starting, restarting or briefly refusing would end the
+        process at once). A config file's own retry and timeout win."""
         connect = json.loads(config.get_json("connect"))
-        if connect.get("timeout_ms") is not None:
-            return
-        connect["timeout_ms"] = CLIENT_CONNECT_TIMEOUT_MS
-        connect["retry"] = connect.get("retry") or CLIENT_CONNECT_RETRY
+        connect["retry"] = connect.get("retry") or CONNECT_RETRY
+        if self.mode == "client" and connect.get("timeout_ms") is None:
+            connect["timeout_ms"] = CLIENT_CONNECT_TIMEOUT_MS
         config.insert_json5("connect", json.dumps(connect))
 
     def listening(self) -> tuple[str, ...]:
@@ -174,8 +177,7 @@ class ZenohSettings:
             config.insert_json5("listen/endpoints", json.dumps(self.endpoints(self.listening())))
         if self.connect:
             config.insert_json5("connect/endpoints", json.dumps(self.endpoints(self.connect)))
-            if self.mode == "client":
-                self._client_connect_retry(config)
+            self._connect_retry(config)
         if self.security is not None:
             self._secure(config)
         if self.max_message_bytes is not None:

@@ -14,6 +14,7 @@ from steady_shared.zenoh.session import (
     BLOCK_WAIT_KEY,
     BLOCK_WAIT_US,
     CLIENT_CONNECT_TIMEOUT_MS,
+    CONNECT_RETRY,
     ZenohSettings,
     open_session,
 )
@@ -65,6 +66,41 @@ def test_a_client_keeps_trying_its_router_until_it_is_up() -> None:
     starter.join()
     routers[0].close()
     assert 0.9 <= waited < CLIENT_CONNECT_TIMEOUT_MS / 1000
+
+
+def test_a_peer_finds_a_learner_that_comes_up_late_within_a_retry_period() -> None:
+    """Zenoh's peer default retries after 1, 2, 4 s: a worker started 1.5 s before its learner was up
+    found it 1.8 s later. Steady retries every CONNECT_RETRY (at most 0.5 s apart)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    endpoint = f"tcp/127.0.0.1:{port}"
+    peer = ZenohSettings(connect=(endpoint,))
+    assert value(peer, "connect")["retry"] == CONNECT_RETRY  # type: ignore[index]
+    with open_session(peer) as session:
+        time.sleep(0.7)  # open took 0.5 s (the scouting delay): up 1.2 s after the first try
+        with open_session(ZenohSettings(listen=(endpoint,))) as learner:
+            up = time.monotonic()
+            answer = learner.declare_queryable(
+                "steady/test/late", lambda query: query.reply(query.key_expr, b"ok")
+            )
+            found = None
+            while found is None and time.monotonic() - up < 5.0:
+                if any(r.ok is not None for r in session.get("steady/test/late", timeout=0.05)):
+                    found = time.monotonic() - up
+                else:
+                    time.sleep(0.01)
+            answer.undeclare()
+    assert found is not None and found < 1.0  # the period is 0.5 s; with Zenoh's default here: 1.8 s
+
+
+def test_a_config_file_keeps_its_own_retry(tmp_path: Path) -> None:
+    path = tmp_path / "zenoh.json5"
+    path.write_text(
+        "{connect: {retry: {period_init_ms: 3000, period_max_ms: 3000, period_increase_factor: 1}}}"
+    )
+    settings = ZenohSettings(config_file=str(path), connect=("tcp/127.0.0.1:7447",))
+    assert value(settings, "connect")["retry"]["period_init_ms"] == 3000  # type: ignore[index]
 
 
 def test_a_close_that_times_out_is_said_not_raised(capsys: pytest.CaptureFixture[str]) -> None:
