@@ -116,7 +116,7 @@ class ContinuityMeter:
             np.subtract(a, self._prev, out=d)
             d /= self._range
             self._sum += float(np.dot(d, d))
-            self._abs_sum += float(np.abs(d, out=d).sum())
+            self._abs_sum += float(np.add.reduce(np.abs(d, out=d)))  # .sum() without its Python layer
             self._count += 1
         self._has_prev = True
         np.copyto(self._prev, a)

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from steady_shared.exploration.gsde import SDE_EPSILON, noise_variance
+from steady_shared.finite import all_finite
 from steady_shared.policies.base import (
     NumpyPolicy,
     PolicyConfigBase,
@@ -185,7 +186,7 @@ class ActorCriticPolicy(NumpyPolicy[ActorCriticConfig]):
         shape = (width,) if single else (batch, width)
         if arr.shape != shape:
             raise ValueError(f"{name} has shape {arr.shape}, expected {shape} to match the observations.")
-        if not np.isfinite(arr).all():
+        if not all_finite(arr):
             raise ValueError(f"{name} contains NaN or inf.")
         return arr.reshape(batch, width)
 
@@ -233,7 +234,7 @@ class ActorCriticPolicy(NumpyPolicy[ActorCriticConfig]):
         self._require_sde("sde_action")
         x, single = self._obs(obs)
         theta = self._check_theta(exploration_matrix)
-        if not np.isfinite(theta).all():
+        if not all_finite(theta):
             raise ValueError("exploration matrix contains NaN or inf.")
         latent = self._mlp(x, self._pi)
         action = self._mean(latent) + latent @ theta
@@ -286,8 +287,10 @@ class ActorCriticPolicy(NumpyPolicy[ActorCriticConfig]):
                 f"actions have shape {a.shape}, "
                 f"expected ({self._action_dim},) or (batch, {self._action_dim})."
             )
-        if not np.isfinite(a).all():
+        if not all_finite(a):
             raise ValueError("actions contain NaN or inf.")
         if self._config.squash_output:
             return self._rescale(a)
-        return np.clip(a, self._low, self._high)
+        clipped: np.ndarray = np.maximum(a, self._low)  # np.clip's result, without its Python wrapper
+        np.minimum(clipped, self._high, out=clipped)
+        return clipped

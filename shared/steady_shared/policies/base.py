@@ -55,10 +55,10 @@ def float32_array(name: str, value: object) -> np.ndarray:
     """A float32 copy of a finite floating-point numpy array; ValueError naming ``name`` otherwise."""
     if not isinstance(value, np.ndarray):
         raise ValueError(f"{name} must be a numpy array, got {type(value).__name__}.")
-    if not np.issubdtype(value.dtype, np.floating):
+    if value.dtype.kind != "f":  # np.issubdtype(dtype, np.floating), at a tenth of its cost
         raise ValueError(f"{name} must be a floating-point array, got dtype {value.dtype}.")
     arr = value.astype(np.float32)
-    if not np.isfinite(arr).all():
+    if not all_finite(arr):
         raise ValueError(f"{name} contains NaN or inf (or values beyond float32 range).")
     return arr
 

@@ -121,6 +121,7 @@ class ObsNormalizer:
     epsilon: float
     _mean64: np.ndarray = field(init=False, repr=False)
     _scale64: np.ndarray = field(init=False, repr=False)
+    _bounds64: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         mean = float32_array(MEAN, self.mean)
@@ -140,6 +141,8 @@ class ObsNormalizer:
         # float64 like SB3's statistics; sqrt(var + eps) once, the same value SB3 computes per call.
         object.__setattr__(self, "_mean64", mean.astype(np.float64))
         object.__setattr__(self, "_scale64", np.sqrt(var.astype(np.float64) + self.epsilon))
+        # 0-d operands: numpy converts a Python float at every call
+        object.__setattr__(self, "_bounds64", (np.array(-self.clip), np.array(self.clip)))
 
     @classmethod
     def from_rms(cls, rms: RunningMeanStd, clip: float, epsilon: float) -> ObsNormalizer:
@@ -161,7 +164,12 @@ class ObsNormalizer:
             raise ValueError(
                 f"observation has shape {arr.shape}, expected ({self.obs_dim},) or (batch, {self.obs_dim})."
             )
-        return np.clip((arr - self._mean64) / self._scale64, -self.clip, self.clip).astype(np.float32)
+        # np.clip's result (NaN stays NaN) from two ufuncs: its Python wrapper cost more than the math
+        x: np.ndarray = np.subtract(arr, self._mean64)
+        x /= self._scale64
+        np.maximum(x, self._bounds64[0], out=x)
+        np.minimum(x, self._bounds64[1], out=x)
+        return x.astype(np.float32)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The wire arrays (float32 copies)."""

@@ -25,6 +25,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 from steady_shared.continuity import ContinuityMeter
+from steady_shared.finite import all_finite
 from steady_shared.params.run import BARRIERS
 from steady_shared.policies.actor_critic import ActorCriticPolicy
 from steady_shared.policies.obs_normalization import ObsNormalizer
@@ -293,7 +294,7 @@ class LoopBase:
         obs, _ = self.env.reset(seed=seed)
         self._reset_seed = None
         obs = np.asarray(obs, dtype=np.float32)
-        if not np.isfinite(obs).all():
+        if not all_finite(obs):
             self.safety.unsafe_input("the reset observation is not finite")
             time.sleep(0.1)
             return None
@@ -359,7 +360,7 @@ class LoopBase:
         next_obs, reward, terminated, truncated, info = self.env.step(action)
         next_obs = np.asarray(next_obs, dtype=np.float32)
         reward = float(reward)
-        if not (np.isfinite(next_obs).all() and math.isfinite(reward)):
+        if not (all_finite(next_obs) and math.isfinite(reward)):
             self.safety.unsafe_input(f"step {index} returned a non-finite observation or reward")
             return None
         self._account_step(action, reward, info, intervened=intervened)

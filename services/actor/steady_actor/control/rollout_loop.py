@@ -44,6 +44,7 @@ import time
 from typing import Any
 
 import numpy as np
+from steady_shared.finite import all_finite
 from steady_shared.policies.actor_critic import ActorCriticPolicy
 from steady_shared.protocol.messages import ON_POLICY_ALGORITHMS, HelloReply
 
@@ -274,7 +275,7 @@ class RolloutLoop(LoopBase):
         now = self._last_step_at = self._tick()
         x = self._policy_input(obs)
         sample = policy.mean_action(x) if purpose == EVALUATE else self.noise.sample(policy, x)
-        if not np.isfinite(sample).all():
+        if not all_finite(sample):
             self.safety.unsafe_input("the policy's action is not finite")
             self._stand_in(policy, version, obs, purpose)
             return
@@ -326,7 +327,7 @@ class RolloutLoop(LoopBase):
         self._cut = True  # the pause ends this episode, not the env
         next_obs = np.asarray(result[0], dtype=np.float32)
         reward = float(result[1])
-        if np.isfinite(next_obs).all() and math.isfinite(reward):
+        if all_finite(next_obs) and math.isfinite(reward):
             self._account_step(self.safety.action, reward, result[4] if len(result) > 4 else {})
         else:
             next_obs, reward = obs, 0.0

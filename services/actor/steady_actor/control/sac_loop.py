@@ -41,6 +41,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from steady_shared.finite import all_finite
 from steady_shared.policies.sac_actor import SACActorPolicy
 from steady_shared.protocol.messages import HelloReply
 
@@ -206,7 +207,7 @@ class ControlLoop(LoopBase):
                     break
                 if override is not None:
                     action, intervened = override, True
-            if not np.isfinite(action).all():
+            if not all_finite(action):
                 self.safety.unsafe_input("the policy's action is not finite")
                 break
             result = self._env_step(action, length, intervened=intervened)
