@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import fields
 from typing import Any, ClassVar, Generic, Protocol, Self, TypeVar
 
@@ -28,6 +28,7 @@ __all__ = [
     "NumpyPolicy",
     "PolicyConfigBase",
     "activate",
+    "activation",
     "check_activation",
     "check_bools",
     "check_shape",
@@ -63,38 +64,69 @@ def float32_array(name: str, value: object) -> np.ndarray:
     return arr
 
 
-def activate(name: str, x: np.ndarray, scratch: np.ndarray) -> None:
-    """Apply activation ``name`` to ``x`` in place, using ``scratch`` (same shape) as workspace.
+def _relu(x: np.ndarray, scratch: np.ndarray) -> None:
+    np.maximum(x, _ZERO, out=x)
+
+
+def _tanh(x: np.ndarray, scratch: np.ndarray) -> None:
+    np.tanh(x, out=x)
+
+
+def _elu(x: np.ndarray, scratch: np.ndarray) -> None:
+    np.minimum(x, _ZERO, out=scratch)
+    np.expm1(scratch, out=scratch)
+    np.maximum(x, _ZERO, out=x)
+    x += scratch
+
+
+def _leaky_relu(x: np.ndarray, scratch: np.ndarray) -> None:
+    np.minimum(x, _ZERO, out=scratch)
+    scratch *= _LEAKY_SLOPE
+    np.maximum(x, _ZERO, out=x)
+    x += scratch
+
+
+def _silu(x: np.ndarray, scratch: np.ndarray) -> None:
+    np.negative(x, out=scratch)
+    np.minimum(scratch, _SILU_EXP_CAP, out=scratch)
+    np.exp(scratch, out=scratch)
+    scratch += 1.0
+    np.divide(x, scratch, out=x)
+
+
+def _gelu(x: np.ndarray, scratch: np.ndarray) -> None:
+    # numpy has no vectorised erf: math.erf per element (double precision, then float32).
+    erf = np.asarray(_ERF(x.astype(np.float64) * _SQRT_HALF), dtype=np.float64)
+    x *= (0.5 * (1.0 + erf)).astype(np.float32)
+
+
+_ACTIVATIONS: dict[str, Callable[[np.ndarray, np.ndarray], None]] = {
+    "relu": _relu,
+    "tanh": _tanh,
+    "elu": _elu,
+    "leaky_relu": _leaky_relu,
+    "silu": _silu,
+    "gelu": _gelu,
+}
+assert tuple(_ACTIVATIONS) == SUPPORTED_ACTIVATIONS
+
+
+def activation(name: str) -> Callable[[np.ndarray, np.ndarray], None]:
+    """The in-place activation ``name`` as ``f(x, scratch)`` (``scratch``: a workspace shaped like
+    ``x``); a policy looks it up once, not at every layer of every step.
 
     Every formula reproduces torch's float32 result to ~1 ulp: ELU via ``expm1`` and LeakyReLU via
     ``x * 0.01`` on the negative side, each branch computed exactly (``max(x,0) + f(min(x,0))``).
     """
-    if name == "relu":
-        np.maximum(x, _ZERO, out=x)
-    elif name == "tanh":
-        np.tanh(x, out=x)
-    elif name == "elu":
-        np.minimum(x, _ZERO, out=scratch)
-        np.expm1(scratch, out=scratch)
-        np.maximum(x, _ZERO, out=x)
-        x += scratch
-    elif name == "leaky_relu":
-        np.minimum(x, _ZERO, out=scratch)
-        scratch *= _LEAKY_SLOPE
-        np.maximum(x, _ZERO, out=x)
-        x += scratch
-    elif name == "silu":
-        np.negative(x, out=scratch)
-        np.minimum(scratch, _SILU_EXP_CAP, out=scratch)
-        np.exp(scratch, out=scratch)
-        scratch += 1.0
-        np.divide(x, scratch, out=x)
-    elif name == "gelu":
-        # numpy has no vectorised erf: math.erf per element (double precision, then float32).
-        erf = np.asarray(_ERF(x.astype(np.float64) * _SQRT_HALF), dtype=np.float64)
-        x *= (0.5 * (1.0 + erf)).astype(np.float32)
-    else:  # unreachable: the configs validate the name
-        raise ValueError(f"unsupported activation {name!r}")
+    try:
+        return _ACTIVATIONS[name]
+    except KeyError:  # the configs validate the name first
+        raise ValueError(f"unsupported activation {name!r}") from None
+
+
+def activate(name: str, x: np.ndarray, scratch: np.ndarray) -> None:
+    """Apply activation ``name`` to ``x`` in place (see :func:`activation`)."""
+    activation(name)(x, scratch)
 
 
 # ---------------------------------------------------------------------- config validation
@@ -256,6 +288,7 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
             raise ValueError("action_low must be strictly below action_high in every dimension.")
 
         self._config = config
+        self._activation = activation(config.activation)
         self._arrays = arrs
         self._obs_dim = obs_dim
         self._action_dim = action_dim
@@ -438,7 +471,7 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
         for wt, b in layers:
             h = h @ wt
             h += b
-            activate(self._config.activation, h, np.empty_like(h))
+            self._activation(h, np.empty_like(h))
         return h
 
     def _mean(self, latent: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:

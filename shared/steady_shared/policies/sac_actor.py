@@ -233,10 +233,10 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
         ):
             np.dot(h, wt, out=buf)
             buf += b
-            if self._relu:
+            if self._relu:  # same-shape zeros: 0.2-0.3 us a layer cheaper than activate's 0-d zero
                 np.maximum(buf, zeros, out=buf)
             else:
-                activate(self._config.activation, buf, scratch)
+                self._activation(buf, scratch)
             h = buf
         return h
 

@@ -55,9 +55,10 @@ from steady_actor.transport.batching import Transition
 
 log = logging.getLogger(__name__)
 
-UNPACED_POLL_S = 0.001
-"""An unpaced worker (control_hz 0) waiting at the barrier goes round its loop (stop, pause) at least
-this often; new weights wake it at once."""
+UNPACED_POLL_S = 0.005
+"""An unpaced worker (control_hz 0: a simulation) waiting at the barrier goes round its loop (stop,
+estop, pause) this often; new weights wake it at once. At 1 ms the waits of 8 workers cost about a
+tenth of their interpreters' time (py-spy, issue 17); a paced worker ticks at its control rate."""
 
 SEND, DISCARD, EVALUATE = "send", "discard", "evaluate"
 """What a step is for: a rollout's transition, a step at the discard barrier, an evaluation step."""
