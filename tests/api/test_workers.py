@@ -182,8 +182,11 @@ def test_lifecycle_commands_reach_the_data_plane_fast(
     for action in ("pause", "resume", "estop"):
         _, command = received[action]
         assert command.reason == f"r-{action}" and command.actor_id == "" and command.seed == -1
-    # from the moment the request is sent to the moment a peer has the emergency stop
-    assert received["estop"][0] - sent["estop"] < 0.1, received["estop"][0] - sent["estop"]
+    # from the moment the request is sent to the moment a peer has the emergency stop: at once, not
+    # after a poll or a batch of the bridge (which would be a second or more). A bound, not a timing
+    # (0.11 s seen once with the suite three at a time on 2 cores; the latency itself is measured by
+    # bench/fleet.py, docs/benchmarks.md section 24)
+    assert received["estop"][0] - sent["estop"] < 0.5, received["estop"][0] - sent["estop"]
     run = admin.get(f"/api/v1/runs/{run_id}").json()
     assert run["state"] == "stopping" and run["estopped"] and run["stop_reason"] == "r-estop"
 

@@ -69,8 +69,9 @@ def test_a_client_keeps_trying_its_router_until_it_is_up() -> None:
 
 
 def test_a_peer_finds_a_learner_that_comes_up_late_within_a_retry_period() -> None:
-    """Zenoh's peer default retries after 1, 2, 4 s: a worker started 1.5 s before its learner was up
-    found it 1.8 s later. Steady retries every CONNECT_RETRY (at most 0.5 s apart)."""
+    """Zenoh's peer default retries 1, 3 and 7 s after the first try: a learner up 3.2 s after it
+    would be found 3.8 s later. Steady retries every CONNECT_RETRY (at most 0.5 s apart); the bound
+    leaves room for a loaded machine and still tells the two apart."""
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
@@ -78,7 +79,7 @@ def test_a_peer_finds_a_learner_that_comes_up_late_within_a_retry_period() -> No
     peer = ZenohSettings(connect=(endpoint,))
     assert value(peer, "connect")["retry"] == CONNECT_RETRY  # type: ignore[index]
     with open_session(peer) as session:
-        time.sleep(0.7)  # open took 0.5 s (the scouting delay): up 1.2 s after the first try
+        time.sleep(2.7)  # open took 0.5 s (the scouting delay): up 3.2 s after the first try
         with open_session(ZenohSettings(listen=(endpoint,))) as learner:
             up = time.monotonic()
             answer = learner.declare_queryable(
@@ -91,7 +92,7 @@ def test_a_peer_finds_a_learner_that_comes_up_late_within_a_retry_period() -> No
                 else:
                     time.sleep(0.01)
             answer.undeclare()
-    assert found is not None and found < 1.0  # the period is 0.5 s; with Zenoh's default here: 1.8 s
+    assert found is not None and found < 2.0  # the period is 0.5 s; with Zenoh's default here: 3.8 s
 
 
 def test_a_config_file_keeps_its_own_retry(tmp_path: Path) -> None:
