@@ -315,6 +315,34 @@ def test_drops_of_a_full_spool_are_counted_on_both_sides(
     assert balanced(stats)
 
 
+def test_drops_are_said_in_the_log_not_only_counted(
+    learner: FakeLearner, actor_session: zenoh.Session, monkeypatch: pytest.MonkeyPatch, caplog: Any
+) -> None:
+    """An actor that outruns its link loses data the learner counts; its user is told too, at most
+    every DROPS_REPORT_S, with how many since the last time (the increments add up to the counter)."""
+    import re
+
+    from steady_actor.transport import link as link_module
+
+    monkeypatch.setattr(link_module, "DROPS_REPORT_S", 0.05)
+    caplog.set_level("WARNING", logger=link_module.__name__)
+    actor = link(actor_session, queue_capacity=5)
+    learner.cut = True
+    send(actor, 0, 12, pause_s=0.01)
+    wait_until(lambda: len(learner.seen_in_cut) >= 12, 10, "the batches sent into the cut")
+    learner.cut = False
+
+    def said() -> list[tuple[int, int]]:
+        pattern = r"(\d+) transitions dropped before the learner acknowledged them \((\d+) in all\)"
+        found = (re.search(pattern, r.getMessage()) for r in caplog.records)
+        return [(int(m[1]), int(m[2])) for m in found if m]
+
+    wait_until(lambda: bool(said()) and said()[-1][1] == 28, 10, "the drops said")
+    stats = actor.stats()
+    actor.close(flush_timeout_s=1)
+    assert stats["dropped_transitions"] == 28 and sum(n for n, _ in said()) == 28
+
+
 def test_a_batch_that_cannot_be_encoded_is_dropped_not_retried(
     learner: FakeLearner, actor_session: zenoh.Session
 ) -> None:

@@ -73,6 +73,8 @@ class StoppedWaiting(RuntimeError):
 
 WAITING_REPORT_S = 10.0
 """While no learner answers, the actor says it is still waiting this often."""
+DROPS_REPORT_S = 5.0
+"""How often the sender says that transitions were dropped unacknowledged since it last said so."""
 
 
 class ActorLink:
@@ -162,6 +164,8 @@ class ActorLink:
         self._obs_dim = math.prod(hello.observation_space.shape)
         self._act_dim = math.prod(hello.action_space.shape)
         self._closing = threading.Event()
+        self._drops_reported = 0
+        self._next_drops_report = 0.0
         self._learner_alive = threading.Event()
         self._accepted = threading.Event()
         self._weights_bytes: bytes | None = None
@@ -320,6 +324,8 @@ class ActorLink:
                 self._store_weights(reply.ok.payload.to_bytes())
 
     def start(self) -> None:
+        self._drops_reported = self._dropped_transitions()  # what the restore gave up, it said itself
+        self._next_drops_report = time.monotonic() + DROPS_REPORT_S
         self.spooler.start()
         self._sender.start()
         self._receiver.start()
@@ -332,8 +338,32 @@ class ActorLink:
         else:
             self.reports.put(item)
 
+    def _dropped_transitions(self) -> int:
+        return self.handoff.dropped_transitions + self.spool.dropped_transitions
+
+    def _report_drops(self) -> None:
+        """Say, at most every DROPS_REPORT_S, how many transitions were dropped since the last time:
+        counted on both sides, but a user watching an actor that outruns its link should not have to
+        read the counters to learn that the learner is losing data."""
+        now = time.monotonic()
+        if now < self._next_drops_report:
+            return
+        self._next_drops_report = now + DROPS_REPORT_S
+        dropped = self._dropped_transitions()
+        if dropped > self._drops_reported:
+            log.warning(
+                "%d transitions dropped before the learner acknowledged them (%d in all): the hand-over "
+                "queue or the spool was full, this actor makes them faster than they are delivered; "
+                "the learner counts them lost. A --control-hz, a larger --queue-capacity or "
+                "--spool-max-mb, or a less loaded learner keeps them",
+                dropped - self._drops_reported,
+                dropped,
+            )
+            self._drops_reported = dropped
+
     def _send_loop(self) -> None:
         while not self._closing.is_set():
+            self._report_drops()
             if not self._connected():
                 if self._learner_alive.is_set() and not self._accepted.is_set():
                     try:
