@@ -233,7 +233,7 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
         ):
             np.dot(h, wt, out=buf)
             buf += b
-            if self._relu:  # same-shape zeros: 0.2-0.3 us a layer cheaper than activate's 0-d zero
+            if self._relu:  # same-shape zeros: 0.2-0.3 us a layer cheaper than activation's 0-d zero
                 np.maximum(buf, zeros, out=buf)
             else:
                 self._activation(buf, scratch)

@@ -27,6 +27,7 @@ from steady_shared.zenoh.security import (
 MODES = ("peer", "client", "router")
 
 PASSWORD_ENV = "STEADY_ZENOH_PASSWORD"
+"""A client's Zenoh password (never a flag: flags show in `ps`); the api hands a robot its own."""
 
 PEER_DEFAULT_LISTEN = "tcp/127.0.0.1:0"
 """Where a peer without --zenoh-listen listens: loopback, a free port (Zenoh's own default is every
@@ -41,7 +42,6 @@ CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_f
 lost link). Zenoh's default, 1 s doubling up to 4 s, kept every worker of a run started beside its
 learner waiting 0.5-4 s after the learner was up (measured: issue 17); a refused TCP connect twice a
 second costs nothing."""
-"""A client's Zenoh password (never a flag: flags show in `ps`); the api hands a robot its own."""
 
 BLOCK_WAIT_KEY = "transport/link/tx/queue/congestion_control/block/wait_before_close"
 ZENOH_BLOCK_WAIT_US = 5_000_000
