@@ -48,6 +48,7 @@ from steady_shared.zenoh.session import close_session, open_session
 
 from steady_learner import checkpoint
 from steady_learner.algorithm import Algorithm
+from steady_learner.common import torch_preload
 from steady_learner.credit import CreditGrants
 from steady_learner.final_eval import FinalEvaluation
 from steady_learner.intake.bounds import ValueBounds
@@ -244,10 +245,15 @@ class Learner:
     def _main_loop(self) -> None:
         last_log = last_status = time.monotonic()
         idle = False
+        preloaded = False
         algorithm = self.algorithm
         while not self._stop.is_set():
             if algorithm.model is None:
                 if self.ingest.observation_space is None:
+                    if not preloaded:  # what the build would import, while no actor has said hello
+                        torch_preload.preload()
+                        preloaded = True
+                        continue
                     self._stop.wait(0.01)
                     continue
                 self._build()
