@@ -204,6 +204,9 @@ class RunShape:
     """Replay buffer size (default: the budget plus 1,000)."""
     lease_ms: int | None = None
     nice: int = 10
+    final_eval_episodes: int = 1
+    """Episodes of the learner's final evaluation (its default is 10, at the actors' control rate). The
+    figures here are about the training; one episode still ends the run the way every run ends."""
     learner_extra: list[str] = field(default_factory=list)
     actor_extra: list[str] = field(default_factory=list)
 
@@ -272,6 +275,8 @@ class Topology:
             "learning_starts=100",
             "-p",
             f"n_timesteps={shape.budget}",
+            "--final-eval-episodes",
+            str(shape.final_eval_episodes),
             *self._client_flags(),
             *([] if resume else ["--no-resume"]),
             *shape.learner_extra,

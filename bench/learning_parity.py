@@ -634,7 +634,9 @@ def main(argv: list[str] | None = None) -> None:
         args.actors, args.eval_episodes, args.job_timeout_s = "2", 1, 300.0
         out = args.out or smoke.out("parity")
         results, expected = [], 0
-        for algo, strategies in (("sac", "gsde,gaussian"), ("td3", "normal,gsde")):
+        # every code path once: SB3's SAC and TD3 references, Steady's SAC with gSDE, TD3 with Gaussian
+        # noise and with the paper's gSDE (which has no SB3 reference); SAC's Gaussian baseline is one flag
+        for algo, strategies in (("sac", "gsde"), ("td3", "normal,gsde")):
             run_args = argparse.Namespace(**{**vars(args), "algo": algo, "strategies": strategies})
             run_args.out = out / algo
             done, jobs = run(run_args, parser)

@@ -138,6 +138,7 @@ def run_steady(args: argparse.Namespace, out: Path, seed: int) -> dict[str, Any]
             env_id=ENV_ID,
             params={"n_timesteps": args.episodes * EPISODE_STEPS},
             seed=seed,
+            extra=["--final-eval-episodes", "0"],  # both models are evaluated below, the same way
         ),
         run_dir / "processes",
         nice=args.nice,

@@ -18,6 +18,16 @@ ZENOH_CREDENTIAL_ENV = ("STEADY_ZENOH_PASSWORD", "STEADY_ZENOH_USER", "STEADY_ZE
 into its own environment (`steady_actor.register.adopt_zenoh_password`)."""
 
 
+@pytest.fixture(autouse=True, scope="session")
+def sb3_logs_in_the_session_folder(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """SB3's `learn()` without a logger of its own (the reference models of the parity tests) makes a
+    folder `$TMPDIR/SB3-<date>` each time, with nothing in it: over a thousand per suite, never removed.
+    `SB3_LOGDIR` sends them all to one folder under pytest's own temporary root, which pytest rotates."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("SB3_LOGDIR", str(tmp_path_factory.mktemp("sb3-logs")))
+        yield
+
+
 @pytest.fixture(autouse=True)
 def isolated_zenoh_credentials() -> Iterator[None]:
     """Each test starts without Zenoh credentials in this process's environment and leaves none
@@ -65,11 +75,25 @@ def starts_processes(item: pytest.Item) -> bool:
     )
 
 
-@pytest.hookimpl(tryfirst=True)  # before `-m` deselects by marker
+def module_fixtures(item: pytest.Item) -> bool:
+    """Whether the test uses a fixture built once per module or class (an api server, a browser)."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return False
+    return any(defs[-1].scope in ("module", "class") for defs in info.name2fixturedefs.values() if defs)
+
+
+@pytest.hookimpl(tryfirst=True)  # before `-m` deselects by marker, and before xdist reads the groups
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if item.get_closest_marker("process") is None and starts_processes(item):
             item.add_marker(pytest.mark.process)
+        # `make test` runs `pytest -n ... --dist loadgroup` (pytest-xdist): each test goes to whichever
+        # worker is free, except that a module's tests that share a module fixture stay on one worker,
+        # which builds that fixture once.
+        if module_fixtures(item):
+            module = getattr(item, "module", None)
+            item.add_marker(pytest.mark.xdist_group(module.__name__ if module else item.nodeid))
 
 
 def excludes_processes(config: pytest.Config) -> bool:

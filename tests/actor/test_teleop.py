@@ -11,6 +11,9 @@ from pathlib import Path
 
 import minari
 import numpy as np
+import pytest
+
+pytestmark = pytest.mark.process  # each test runs steady-actor in a process of its own
 
 
 def teleop(tmp_path: Path, source: str, *extra: str) -> subprocess.CompletedProcess[str]:

@@ -14,7 +14,7 @@ import ssl
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,6 +23,8 @@ import httpx
 import pytest
 from sqlalchemy import create_engine, text
 from steady_shared.ports import free_port
+
+from tests.waiting import wait_until
 
 from .postgres import PostgresCluster, remove_cluster, start_cluster, unavailable_reason
 
@@ -36,16 +38,6 @@ TINY_HYPERPARAMS: dict[str, Any] = {
     "batch_size": 32,
     "learning_starts": 100,
 }
-
-
-def wait_until(condition: Callable[[], Any], timeout_s: float, what: str, every_s: float = 0.05) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(every_s)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
 @dataclass

@@ -80,6 +80,8 @@ def test_a_compose_style_run_finishes(api: ApiServer, admin: httpx.Client, tmp_p
             "1",
             "--publish-every-s",
             "0.5",
+            "--final-eval-episodes",  # one episode instead of 10, at the actor's rate
+            "1",
             "-p",
             "policy_kwargs=dict(net_arch=[16, 16])",
             "-p",

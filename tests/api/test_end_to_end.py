@@ -133,6 +133,7 @@ def test_train_over_rest_and_download_the_checkpoint(local_api: ApiServer, tmp_p
             total_timesteps=600,
             control_hz=250.0,
             seed=3,
+            eval={"final_episodes": 1},  # one final-evaluation episode instead of 10
         )
         started = admin.post(f"/api/v1/runs/{run_id}/start").json()
         assert started["state"] == "running" and started["learner_endpoint"].startswith("tcp/127.0.0.1:")

@@ -255,6 +255,7 @@ def test_a_run_trains_through_the_secured_router(
     assert admin.post(f"/api/v1/runs/{run_id}/start").json()["state"] == "running"
     learner_args = ["--run-id", run_id, "--run-dir", str(tmp_path / run_id), "--torch-threads", "1"]
     learner_args += ["--zenoh-mode", "client", "--zenoh-connect", ROUTER, "--publish-every-s", "0.5"]
+    learner_args += ["--final-eval-episodes", "1"]  # one episode instead of 10, at the actor's rate
     for name, value in {**TINY, "policy_kwargs": "dict(net_arch=[16])", "n_timesteps": 300}.items():
         learner_args += ["-p", f"{name}={value}"]
     learner = _start(

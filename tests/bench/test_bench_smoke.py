@@ -5,8 +5,8 @@ non-underscore `bench/*.py` (except the helper modules named in HELPERS) and eve
 bench/ with a `__main__.py` (run as `python -m bench.NAME`). A smoke run must exit 0, say first that it
 is a smoke run and print its figures as one `SMOKE FIGURES <name> {json}` line with at least one
 finite number (bench/_smoke.py: `banner`, `figures`). Its files go to a temporary folder
-(TMPDIR is a temporary folder of its own), not bench/results/. The runs go two at a time
-(`PARALLEL`); each test checks its own run's result.
+(TMPDIR is a temporary folder of its own), not bench/results/. Each run is a test of its own, so that
+`pytest -n` (the Makefile's `make test`) spreads them over its workers.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ import signal
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,11 +35,6 @@ HELPERS = {
 """Non-underscore modules of bench/ that are not benchmarks, and what they are."""
 TIMEOUT_S = 300.0
 """Per smoke run; they take seconds to half a minute on 2 busy cores (mostly interpreter and torch starts)."""
-PARALLEL = 2
-"""Smoke runs at a time: each mostly waits for its learner's and actors' starts, so two at once take about
-60 % of the time of one after the other on 2 cores."""
-TOTAL_TIMEOUT_S = 2400.0
-"""The first test's limit: it waits for every run (at most TIMEOUT_S + 60 s each, PARALLEL at a time)."""
 
 
 def benchmarks() -> list[tuple[str, list[str]]]:
@@ -115,29 +109,10 @@ def _run(argv: list[str], tmp_path: Path) -> SmokeRun:
     return SmokeRun(rc, log.read_text(errors="replace"), time.monotonic() - started)
 
 
-@pytest.fixture(scope="module")
-def smoke_runs(
-    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
-) -> dict[str, SmokeRun]:
-    """Every selected benchmark's smoke run, PARALLEL at a time (each mostly waits on its processes'
-    starts), so that the suite pays about half their sum; each test below checks its own."""
-    selected = {
-        item.callspec.params["name"]
-        for item in request.session.items
-        if getattr(item, "originalname", "") == "test_smoke_mode_runs_and_prints_its_figures"
-    }
-    jobs = [(name, argv) for name, argv in benchmarks() if name in selected]
-    with ThreadPoolExecutor(max_workers=PARALLEL) as pool:
-        futures = {name: pool.submit(_run, argv, tmp_path_factory.mktemp(name)) for name, argv in jobs}
-        return {name: future.result() for name, future in futures.items()}
-
-
-@pytest.mark.timeout(TOTAL_TIMEOUT_S)  # the first test waits for all the runs
+@pytest.mark.timeout(TIMEOUT_S + 90)  # _run's own limit, its interrupt's 60 s, and the checks
 @pytest.mark.parametrize(("name", "argv"), benchmarks(), ids=[name for name, _ in benchmarks()])
-def test_smoke_mode_runs_and_prints_its_figures(
-    name: str, argv: list[str], smoke_runs: dict[str, SmokeRun]
-) -> None:
-    run = smoke_runs[name]
+def test_smoke_mode_runs_and_prints_its_figures(name: str, argv: list[str], tmp_path: Path) -> None:
+    run = _run(argv, tmp_path)
     output = run.output
     tail = output[-4000:]
     assert run.rc is not None, f"{argv} --smoke ran past {TIMEOUT_S:.0f} s:\n{tail}"

@@ -123,6 +123,7 @@ def test_numpy_and_onnx_match_sb3s_deterministic_action(case: str, normalized: b
     np.testing.assert_allclose(single, expected[:1], rtol=0, atol=1e-5)
 
 
+@pytest.mark.process  # steady-actor --policy in a process of its own
 def test_the_onnx_file_runs_on_the_robot_and_acts_as_the_numpy_one(tmp_path: Any) -> None:
     """steady-actor --policy FILE.onnx --deterministic: ONNX Runtime (the robot's [onnx] extra) acts as
     the .steady file does, in a process without torch; an env of other sizes is refused."""

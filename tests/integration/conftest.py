@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -25,17 +24,14 @@ TINY = [
 ]
 
 
+SHORT_FINAL_EVAL = ["--final-eval-episodes", "1"]
+"""One final-evaluation episode instead of the default 10: the actors run it at their control rate (a
+Pendulum episode is 4 s at 50 Hz). The tests of the final evaluation itself pass their own count, which
+comes later on the command line and wins."""
+
+
 def endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
-
-
-def wait_until(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
 def wait_exit(child: Child, timeout_s: float) -> int:
@@ -73,6 +69,7 @@ class Processes:
                 "--torch-threads",
                 "1",
                 *TINY,
+                *SHORT_FINAL_EVAL,
                 *args,
             ],
             self.tmp_path / "logs",

@@ -23,7 +23,9 @@ from steady_shared.protocol.messages import (
 )
 from steady_shared.zenoh.session import ZenohSettings, open_session
 
-from .conftest import Child, Processes, endpoint, read_json, wait_exit, wait_until
+from tests.waiting import wait_until
+
+from .conftest import Child, Processes, endpoint, read_json, wait_exit
 
 KEYS = Keys("test")
 OBS = BoxSpace.of(np.array([-1, -1, -8], np.float32), np.array([1, 1, 8], np.float32))  # Pendulum-v1

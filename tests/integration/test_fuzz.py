@@ -18,7 +18,9 @@ import zenoh
 from steady_shared.protocol.codec import decode, encode
 from steady_shared.protocol.messages import Command, EpisodeReport, HelloReply, TransitionBatch
 
-from .conftest import Processes, read_json, wait_exit, wait_until
+from tests.waiting import wait_until
+
+from .conftest import Processes, read_json, wait_exit
 from .test_bad_input import (
     KEYS,
     StatusWatch,

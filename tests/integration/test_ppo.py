@@ -10,7 +10,9 @@ from typing import Any
 
 from steady_launcher.processes import Child, start
 
-from .conftest import Processes, endpoint, read_json, wait_exit, wait_until
+from tests.waiting import wait_until
+
+from .conftest import SHORT_FINAL_EVAL, Processes, endpoint, read_json, wait_exit
 
 STEPS = 16
 TINY_PPO = [
@@ -59,6 +61,7 @@ def ppo_learner(
             "--torch-threads",
             "1",
             *(TINY_PPO if algo == "ppo" else TINY_A2C),
+            *SHORT_FINAL_EVAL,
             *args,
         ],
         processes.tmp_path / "logs",

@@ -12,7 +12,9 @@ from steady_shared.protocol.codec import decode, encode
 from steady_shared.protocol.messages import ActorHello, BatchAck, TransitionBatch
 from steady_shared.zenoh.session import ZenohSettings, open_session
 
-from .conftest import Processes, endpoint, read_json, wait_exit, wait_until
+from tests.waiting import wait_until
+
+from .conftest import Processes, endpoint, read_json, wait_exit
 from .test_bad_input import KEYS, StatusWatch, _ask_hello, _batch, _hello
 
 

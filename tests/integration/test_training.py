@@ -11,7 +11,9 @@ from .conftest import Processes, read_json, wait_exit
 def test_two_actors_train_and_every_transition_arrives_once(processes: Processes, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
     learner = processes.learner(run_dir, "-p", "n_timesteps=800", "--publish-every-updates", "32")
-    actors = [processes.actor(f"a{i}", "--control-hz", "100", "--seed", str(i + 1)) for i in range(2)]
+    # 50 Hz: 8 s of steps, so that new weights reach both actors before they finish even when a loaded
+    # machine takes seconds to build the model (the steps before it run on the first weights)
+    actors = [processes.actor(f"a{i}", "--control-hz", "50", "--seed", str(i + 1)) for i in range(2)]
     assert wait_exit(learner, 120) == 0
     for actor in actors:
         assert wait_exit(actor, 30) == 0

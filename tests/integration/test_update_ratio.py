@@ -13,7 +13,9 @@ import gymnasium as gym
 import pytest
 from stable_baselines3 import SAC
 
-from .conftest import Processes, read_json, wait_exit, wait_until
+from tests.waiting import wait_until
+
+from .conftest import Processes, read_json, wait_exit
 
 BUDGET = 600
 LEARNING_STARTS = 100  # conftest.TINY

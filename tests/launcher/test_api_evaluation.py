@@ -112,7 +112,8 @@ def test_an_api_run_evaluates_and_the_api_records_it(tmp_path: Path, algorithm: 
         start_new_session=True,
     )
     lines: queue.Queue[str] = queue.Queue()
-    threading.Thread(target=_lines, args=(launcher, lines), daemon=True).start()
+    reader = threading.Thread(target=_lines, args=(launcher, lines), daemon=True)
+    reader.start()
     seen: list[str] = []
     try:
         url, token = _wait_for_kept_api(lines, seen, 240)
@@ -136,13 +137,15 @@ def test_an_api_run_evaluates_and_the_api_records_it(tmp_path: Path, algorithm: 
             workers = api.get(f"/api/v1/runs/{run_id}/workers").json()
             curve = api.get(f"/api/v1/runs/{run_id}/metrics", params={"names": "eval/return"}).json()
     finally:
+        # the reader thread alone reads the output (communicate() here would close the pipe under it)
         launcher.send_signal(signal.SIGINT)
         try:
-            rest, _ = launcher.communicate(timeout=60)
+            launcher.wait(timeout=60)
         except subprocess.TimeoutExpired:
             launcher.kill()
-            rest, _ = launcher.communicate()
-    output = "".join(seen) + "".join(lines.queue) + (rest or "")
+            launcher.wait()
+        reader.join(timeout=30)
+    output = "".join(seen) + "".join(lines.queue)
     assert launcher.returncode == 0, output
     assert run["state"] == "finished" and run["spec"]["eval"] == {
         "every_steps": int(RUNS[algorithm][RUNS[algorithm].index("--eval-every-steps") + 1]),

@@ -21,6 +21,8 @@ TINY = [
     "learning_starts=100",
     "--torch-threads",
     "1",
+    "--final-eval-episodes",  # one episode instead of 10: the actor runs it at its control rate
+    "1",
 ]
 
 
@@ -77,13 +79,14 @@ def test_ctrl_c_stops_everything_and_leaves_a_checkpoint(tmp_path: Path) -> None
     state = tmp_path / "interrupted" / "actor-0.json"
     logs = tmp_path / "interrupted" / "processes"
     deadline = time.monotonic() + 90
-    while time.monotonic() < deadline:
-        if (logs / "learner.log").exists() and "actor actor-1 joined" in (logs / "learner.log").read_text():
+    while time.monotonic() < deadline:  # both actors in, and the model built (a checkpoint needs one)
+        log = (logs / "learner.log").read_text() if (logs / "learner.log").exists() else ""
+        if "actor actor-1 joined" in log and " built SAC " in log:
             break
         time.sleep(0.2)
     else:
         launcher.kill()
-        raise AssertionError(f"actors never joined:\n{launcher.communicate()[0]}")
+        raise AssertionError(f"actors never joined or no model was built:\n{launcher.communicate()[0]}")
     time.sleep(2.0)  # let it train a little
     assert len(_processes_mentioning("interrupted")) >= 3
     launcher.send_signal(signal.SIGINT)

@@ -6,8 +6,7 @@ from __future__ import annotations
 
 import json
 import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -24,14 +23,7 @@ from steady_shared.ports import free_port
 from steady_shared.protocol.messages import BoxSpace
 from steady_shared.zenoh.session import ZenohSettings
 
-
-def wait_for(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+from tests.waiting import wait_until
 
 
 class Running:
@@ -61,7 +53,7 @@ class Running:
         self.summary: LearnerSummary | None = None
         self.thread = threading.Thread(target=self._run, name="learner-under-test", daemon=True)
         self.thread.start()
-        wait_for(lambda: self.learner.model is not None, 30, "the model to be built")
+        wait_until(lambda: self.learner.model is not None, 30, "the model to be built")
 
     def _run(self) -> None:
         self.summary = self.learner.run()
@@ -103,9 +95,9 @@ def test_poisoned_buffer_training_goes_on_and_checkpoint_and_summary_are_written
     assert model is not None
     poison(model, 1950, 50, 3e38)  # a batch of 16 holds poison 1 time in 3
     algorithm.schedule.owed = 10_000.0  # gradient steps owed, so the main loop trains on the poison
-    wait_for(lambda: algorithm.metrics().get("learner/rollbacks", 0) >= 3, 60, "three rollbacks")
+    wait_until(lambda: algorithm.metrics().get("learner/rollbacks", 0) >= 3, 60, "three rollbacks")
     updates = model._n_updates
-    wait_for(lambda: model._n_updates > updates, 30, "training to go on")
+    wait_until(lambda: model._n_updates > updates, 30, "training to go on")
     summary = running.finish()
     assert summary.metrics["learner/nonfinite_updates"] > 0 and summary.failure == ""
     for tensor in model.policy.parameters():

@@ -10,6 +10,7 @@ from typing import Any
 import gymnasium as gym
 import imageio_ffmpeg
 import numpy as np
+import pytest
 import zenoh
 from steady_actor.control.sac_loop import LoopSettings
 from steady_actor.video import EvaluationVideos
@@ -37,6 +38,7 @@ def frames_in(path: Path) -> int:
     return sum(1 for _ in reader)
 
 
+@pytest.mark.process  # imageio-ffmpeg encodes in an ffmpeg process
 def test_each_evaluation_episode_is_one_complete_video(session: zenoh.Session, tmp_path: Path) -> None:
     videos = EvaluationVideos(tmp_path, "a0", fps=25.0)
     loop, env = _loop(

@@ -12,7 +12,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -37,18 +37,11 @@ from steady_shared.protocol.messages import (
 )
 from steady_shared.zenoh.session import ZenohSettings, open_session
 
+from tests.waiting import wait_until
+
 RUN = "run"
 V2_REASON = "hello rejected: unknown schema version 3 (this peer speaks 2)"
 V3_REASON = "hello rejected: unknown schema version 4 (this peer speaks 3)"
-
-
-def wait_until(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 class FakeLearner:
