@@ -39,7 +39,17 @@ LEASE_MS = 1000
 
 @pytest.fixture
 def topology(tmp_path: Path) -> Iterator[Topology]:
-    shape = RunShape(budget=BUDGET, actors=2, control_hz=100.0, checkpoint_every_steps=500, lease_ms=LEASE_MS)
+    shape = RunShape(
+        budget=BUDGET,
+        actors=2,
+        control_hz=100.0,
+        checkpoint_every_steps=500,
+        lease_ms=LEASE_MS,
+        # a quarter of SAC's gradient step per env step: the 100 Hz actors (never held) outrun the
+        # learner on a loaded machine, which then trains on for tens of seconds after the budget; what
+        # these tests check is the accounting of every transition, not the update ratio
+        learner_extra=["--updates-per-step", "0.25"],
+    )
     topo = Topology(tmp_path, shape, run_id="faults")
     try:
         topo.start()
@@ -56,7 +66,7 @@ def _wait_for_fault_point(topo: Topology) -> None:
 
 
 def _finish_and_account(topo: Topology) -> Accounting:
-    codes = topo.finish(timeout_s=45)
+    codes = topo.finish(timeout_s=120)  # a bound on a hang, not a timing: a loaded machine is slow
     logs = {p.name: p.tail(15) for p in [*topo.learners, *(a.proc for a in topo.actors)]}
     assert codes.pop("learner") == 0, logs
     codes.pop("router", None)
