@@ -51,10 +51,10 @@ postgres:
 check: lint
 	$(BIN)/pytest -m "not process"
 
-# Three pytest-xdist workers on 2 cores: most process tests wait on their children's starts and control
-# rates, so a third worker fills the gaps (docs/benchmarks.md section 20 has the figures).
+# Two pytest-xdist workers, one per core: three were faster on a quiet machine (12.2 min) but on a loaded
+# one stretched tests with deadlines past them (docs/benchmarks.md section 20 has the figures).
 test: lint browser postgres
-	$(BIN)/pytest -n 3 --dist loadgroup
+	$(BIN)/pytest -n 2 --dist loadgroup
 
 # `docker compose up` for real (not part of `make test`): builds the images, brings compose.yaml up
 # with configs/compose-test-run.json and checks it end to end, then `down -v` (scripts/compose_test.py;

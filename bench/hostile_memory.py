@@ -91,6 +91,17 @@ def ask(session: zenoh.Session, payload: bytes, deadline_s: float = 60.0) -> Hel
     raise SystemExit("the learner never answered")
 
 
+COUNT_WAIT_S = 30.0
+"""The longest wait, after the payloads, for the learner's status to count them."""
+COUNT_SETTLED_S = 2.5
+"""The count is taken once it is above 0 and unchanged for this long (statuses come every second)."""
+
+
+def oversized(statuses: list[LearnerStatus]) -> int:
+    """The rejected-oversized count in the latest status received (0 before any)."""
+    return int(statuses[-1].counters.get("transport/rejected/oversized", 0)) if statuses else 0
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-message-bytes", type=int, default=None)
@@ -154,8 +165,19 @@ def main() -> None:
                 float(result["after_big_payloads_mib"]) - float(result["baseline_mib"]), 1
             )
             assert ask(session, hello("after")).accepted, "the learner stopped answering"
+            # the learner's status (every second) says what it counted (Zenoh's receive limit drops
+            # some payloads before the learner sees them); a loaded machine may take seconds more to
+            # get through the rest, so wait until the count is there and has settled
+            deadline, seen, settled_at = time.monotonic() + COUNT_WAIT_S, -1, time.monotonic()
+            while time.monotonic() < deadline:
+                count, now = oversized(statuses), time.monotonic()
+                if count != seen:
+                    seen, settled_at = count, now
+                elif count >= big_payloads or (count > 0 and now - settled_at >= COUNT_SETTLED_S):
+                    break
+                time.sleep(0.25)
             counters = statuses[-1].counters if statuses else {}
-            result["rejected_oversized"] = counters.get("transport/rejected/oversized", 0)
+            result["rejected_oversized"] = oversized(statuses)
             result["lost_counted"] = counters.get("transport/lost", 0)
             result["max_message_bytes"] = args.max_message_bytes or 1024 * 1024
         finally:
