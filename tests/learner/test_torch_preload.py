@@ -53,9 +53,9 @@ class Calls:
         """(calling thread's name, whether the model existed then) per call."""
         self.real = torch_preload.preload
 
-    def __call__(self) -> float:
+    def __call__(self) -> None:
         self.calls.append((threading.current_thread().name, self.learner.model is not None))
-        return self.real()
+        self.real()
 
 
 @contextmanager

@@ -245,15 +245,12 @@ class Learner:
     def _main_loop(self) -> None:
         last_log = last_status = time.monotonic()
         idle = False
-        preloaded = False
         algorithm = self.algorithm
+        if algorithm.model is None and self.ingest.observation_space is None:
+            torch_preload.preload()  # what the build would import, while no actor has said hello
         while not self._stop.is_set():
             if algorithm.model is None:
                 if self.ingest.observation_space is None:
-                    if not preloaded:  # what the build would import, while no actor has said hello
-                        torch_preload.preload()
-                        preloaded = True
-                        continue
                     self._stop.wait(0.01)
                     continue
                 self._build()

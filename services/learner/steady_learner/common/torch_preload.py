@@ -10,22 +10,8 @@ resumed run, `--spaces`): the build then imports it as before.
 
 from __future__ import annotations
 
-import importlib
-import logging
-import time
 
-log = logging.getLogger("learner")
-
-MODULES = ("torch._dynamo",)
-"""Imported by `torch.optim.Optimizer` on first use (through `torch._disable_dynamo`)."""
-
-
-def preload() -> float:
-    """Import MODULES in the calling thread (the learner's main thread, the one that builds the model);
-    return the seconds it took (0 when already imported)."""
-    started = time.perf_counter()
-    for name in MODULES:
-        importlib.import_module(name)
-    took = time.perf_counter() - started
-    log.debug("preloaded %s in %.2f s", ", ".join(MODULES), took)
-    return took
+def preload() -> None:
+    """Import `torch._dynamo` (what `torch.optim.Optimizer` imports on first use) in the calling thread:
+    the learner's main thread, the one that builds the model."""
+    import torch._dynamo  # noqa: F401
