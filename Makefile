@@ -54,7 +54,7 @@ check: lint
 # Two pytest-xdist workers, one per core: three were faster on a quiet machine (12.2 min) but on a loaded
 # one stretched tests with deadlines past them (docs/benchmarks.md section 20 has the figures).
 test: lint browser postgres
-	$(BIN)/pytest -n 2 --dist loadgroup
+	$(BIN)/pytest -n 2 --dist loadgroup --durations=40
 
 # `docker compose up` for real (not part of `make test`): builds the images, brings compose.yaml up
 # with configs/compose-test-run.json and checks it end to end, then `down -v` (scripts/compose_test.py;

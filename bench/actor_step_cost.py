@@ -9,6 +9,8 @@ steps, timed inside the step that draws it, so the mean is the amortised cost):
 
 The SAC is built on a tiny custom Box env with the requested dims (HalfCheetah's 26/6 by default),
 so no simulator is needed.  Prints median / p99 / mean per step in microseconds and the speed-up.
+The implementations take turns of ``--block`` steps (numpy, resample alone, act alone, SB3, then
+again), so a burst of load on a shared machine weighs on each alike; the ratio is within one run.
 
     .venv/bin/python bench/actor_step_cost.py --iterations 5000 --net-arch 400,300
     .venv/bin/python bench/actor_step_cost.py --smoke   # 200 steps of each: SMOKE figures
@@ -50,19 +52,29 @@ class _BoxEnv(gym.Env[np.ndarray, np.ndarray]):
         return np.zeros(self._obs_dim, dtype=np.float32), 0.0, False, False, {}
 
 
-def _time_steps(
-    step: Callable[[int, np.ndarray], np.ndarray], observations: np.ndarray, warmup: int
-) -> np.ndarray:
-    """Wall time in microseconds of ``step(t, obs)`` for every observation (after ``warmup`` calls)."""
-    for t in range(warmup):
-        step(t, observations[t % len(observations)])
-    times = np.empty(len(observations), dtype=np.float64)
+def _time_interleaved(
+    steps: dict[str, Callable[[int, np.ndarray], np.ndarray]],
+    observations: np.ndarray,
+    warmup: int,
+    block: int,
+) -> dict[str, np.ndarray]:
+    """Wall time in microseconds of ``step(t, obs)`` for every observation and every step function,
+    taken in turns of ``block`` steps (after ``warmup`` untimed calls of each), so a burst of load
+    on this shared machine falls on all of them alike instead of on whichever ran at the time."""
+    for step in steps.values():
+        for t in range(warmup):
+            step(t, observations[t % len(observations)])
+    times = {name: np.empty(len(observations), dtype=np.float64) for name in steps}
     clock = time.perf_counter_ns
-    for t, obs in enumerate(observations):
-        start = clock()
-        step(t, obs)
-        times[t] = clock() - start
-    return times / 1e3
+    for start in range(0, len(observations), block):
+        for name, step in steps.items():
+            out = times[name]
+            for t in range(start, min(start + block, len(observations))):
+                obs = observations[t]
+                begin = clock()
+                step(t, obs)
+                out[t] = clock() - begin
+    return {name: us / 1e3 for name, us in times.items()}
 
 
 def _summary(name: str, us: np.ndarray) -> str:
@@ -85,13 +97,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sample-freq", type=int, default=8, help="gSDE resample interval in steps")
     parser.add_argument("--torch-threads", type=int, default=1, help="torch intra-op threads for SB3")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--block", type=int, default=200, help="steps each implementation takes per turn (timed in turns)"
+    )
     smoke.add_flag(parser)
     args = parser.parse_args(argv)
     if args.smoke:
         smoke.banner("actor_step_cost")
         args.iterations, args.warmup = 200, 20
-    if args.iterations < 1 or args.warmup < 0:
-        parser.error("--iterations must be >= 1 and --warmup >= 0")
+    if args.iterations < 1 or args.warmup < 0 or args.block < 1:
+        parser.error("--iterations and --block must be >= 1 and --warmup >= 0")
     try:
         net_arch = [int(x) for x in args.net_arch.split(",") if x.strip()]
     except ValueError:
@@ -134,14 +149,23 @@ def main(argv: list[str] | None = None) -> None:
         for o in observations[:50]
     )
 
-    np_us = _time_steps(numpy_step, observations, args.warmup)
-    resample_us = _time_steps(lambda t, obs: noise.resample(), observations, args.warmup)
-    act_us = _time_steps(lambda t, obs: policy.act(obs, noise.exploration_matrix), observations, args.warmup)
-    sb3_us = _time_steps(sb3_step, observations, args.warmup)
+    timed = _time_interleaved(
+        {
+            "numpy": numpy_step,
+            "resample": lambda t, obs: noise.resample(),
+            "act": lambda t, obs: policy.act(obs, noise.exploration_matrix),
+            "sb3": sb3_step,
+        },
+        observations,
+        args.warmup,
+        block=max(1, min(args.block, args.iterations)),
+    )
+    np_us, resample_us, act_us, sb3_us = timed["numpy"], timed["resample"], timed["act"], timed["sb3"]
 
     print(
         f"net_arch={net_arch} obs_dim={args.obs_dim} act_dim={args.act_dim} sample_freq={args.sample_freq} "
-        f"iterations={args.iterations} torch_threads={args.torch_threads} activation={config.activation}"
+        f"iterations={args.iterations} block={args.block} torch_threads={args.torch_threads} "
+        f"activation={config.activation}"
     )
     print(f"max |numpy - SB3| action difference on 50 observations: {diff:.2e}")
     print(_summary("numpy act() alone", act_us))

@@ -16,7 +16,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import fields
-from typing import Any, ClassVar, Generic, Protocol, Self, TypeVar
+from typing import Any, ClassVar, Generic, NamedTuple, Protocol, Self, TypeVar
 
 import numpy as np
 
@@ -25,6 +25,7 @@ from steady_shared.finite import all_finite
 
 __all__ = [
     "SUPPORTED_ACTIVATIONS",
+    "Layer",
     "NumpyPolicy",
     "PolicyConfigBase",
     "activate",
@@ -47,6 +48,10 @@ _ERF = np.frompyfunc(math.erf, 1, 1)
 # exp(-x) for x below this would overflow float32; SiLU is ~0 there anyway (x * e^x < 1e-33).
 _SILU_EXP_CAP = np.float32(80.0)
 _LEAKY_SLOPE = np.float32(0.01)
+OBS_NOT_FINITE = "observation contains NaN or inf."
+"""The error for an observation with a NaN or an infinity."""
+_FLOAT32 = np.dtype(np.float32)
+"""numpy's float32 dtype, one object: ``x.dtype is _FLOAT32`` is the cheapest dtype test."""
 _ZERO = np.zeros((), dtype=np.float32)
 """0 as a 0-d array: numpy converts a Python scalar operand at every call (1.1 us against 0.7 us for
 ``maximum`` on 300 elements), and the float32 result is the same."""
@@ -199,6 +204,27 @@ class PolicyConfigBase:
 
 
 # ---------------------------------------------------------------------- the policy base
+class Layer(NamedTuple):
+    """A linear layer as the forward passes multiply it: ``folded`` is ``[[W^T], [b]]`` (``[in + 1,
+    out]``, read-only float32), ``wt`` (``W^T``, C-contiguous) and ``b`` are views of it. The batched
+    pass uses ``x @ wt + b``; the single-observation pass multiplies ``[h, 1] @ folded`` in one call
+    (:mod:`steady_shared.policies.single_step`)."""
+
+    wt: np.ndarray
+    b: np.ndarray
+    folded: np.ndarray
+
+    @classmethod
+    def of(cls, weight: np.ndarray, bias: np.ndarray) -> Layer:
+        """The layer of a torch-layout ``weight`` ``[out, in]`` and ``bias`` ``[out]``."""
+        out_dim, in_dim = weight.shape
+        folded = np.empty((in_dim + 1, out_dim), dtype=np.float32)
+        folded[:in_dim] = weight.T
+        folded[in_dim] = bias
+        folded.flags.writeable = False
+        return cls(folded[:in_dim], folded[in_dim], folded)
+
+
 class _Config(Protocol):
     @property
     def activation(self) -> str: ...
@@ -291,6 +317,7 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
         self._activation = activation(config.activation)
         self._arrays = arrs
         self._obs_dim = obs_dim
+        self._obs_shape = (obs_dim,)
         self._action_dim = action_dim
         self._latent_dim = latent_dim
         self._low = low
@@ -299,8 +326,9 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
         self._half_range = (np.float32(0.5) * self._range).astype(np.float32)
         """0.5 * (high - low), exact (a power-of-two scale): the rescale's two products in one."""
         self._ones = np.ones(action_dim, dtype=np.float32)
-        self._mu_wt = np.ascontiguousarray(mu_w.T)
-        self._mu_b = arrs["mu.bias"]
+        self._mu = Layer.of(mu_w, arrs["mu.bias"])
+        self._mu_wt = self._mu.wt
+        self._mu_b = self._mu.b
         self._clip_val: np.float32 | None = None  # a Hardtanh bound on the mean (SAC's clip_mean)
         self._clip_bounds: tuple[np.ndarray, np.ndarray] | None = None  # (-clip, clip) per action
         self._sigma = (
@@ -321,7 +349,6 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
             self._range,
             self._half_range,
             self._ones,
-            self._mu_wt,
             self._sigma,
         ):
             frozen.flags.writeable = False
@@ -358,14 +385,12 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
             in_dim = out_dim
         return in_dim
 
-    def _layers(self, prefix: str, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
-        """``(W.T, b)`` of the hidden layers ``prefix.0`` to ``prefix.{n-1}``, read-only float32."""
-        layers = []
-        for i in range(n):
-            wt = np.ascontiguousarray(self._arrays[f"{prefix}.{i}.weight"].T)
-            wt.flags.writeable = False
-            layers.append((wt, self._arrays[f"{prefix}.{i}.bias"]))
-        return layers
+    def _layers(self, prefix: str, n: int) -> list[Layer]:
+        """The hidden layers ``prefix.0`` to ``prefix.{n-1}`` (see :class:`Layer`)."""
+        return [
+            Layer.of(self._arrays[f"{prefix}.{i}.weight"], self._arrays[f"{prefix}.{i}.bias"])
+            for i in range(n)
+        ]
 
     @classmethod
     def from_arrays(
@@ -441,16 +466,22 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
         )
 
     # ------------------------------------------------------------------ forward pass
-    def _check_obs(self, obs: np.ndarray) -> np.ndarray:
+    def _check_obs(self, obs: np.ndarray, *, single_checked_later: bool = False) -> np.ndarray:
         """``obs`` as float32 ``[obs_dim]`` or ``[batch, obs_dim]``; ValueError if shaped otherwise or
-        not finite."""
-        x = np.asarray(obs, dtype=np.float32)
-        if x.ndim not in (1, 2) or x.shape[-1] != self._obs_dim:
-            raise ValueError(
-                f"observation has shape {x.shape}, expected ({self._obs_dim},) or (batch, {self._obs_dim})."
-            )
-        if not all_finite(x):
-            raise ValueError("observation contains NaN or inf.")
+        not finite. With ``single_checked_later`` a single observation's finiteness is left to the
+        caller (:meth:`SingleStep.latent <steady_shared.policies.single_step.SingleStep.latent>`
+        checks it for nothing)."""
+        if type(obs) is np.ndarray and obs.dtype is _FLOAT32 and obs.shape == self._obs_shape:
+            x = obs  # a control step's observation: the checks below in one comparison
+        else:
+            x = np.asarray(obs, dtype=np.float32)
+            if x.ndim not in (1, 2) or x.shape[-1] != self._obs_dim:
+                raise ValueError(
+                    f"observation has shape {x.shape}, "
+                    f"expected ({self._obs_dim},) or (batch, {self._obs_dim})."
+                )
+        if not (single_checked_later and x.ndim == 1) and not all_finite(x):
+            raise ValueError(OBS_NOT_FINITE)
         return x
 
     def _check_theta(self, exploration_matrix: np.ndarray) -> np.ndarray:
@@ -465,23 +496,27 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
             )
         return theta
 
-    def _mlp(self, x: np.ndarray, layers: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    def _mlp(self, x: np.ndarray, layers: Sequence[Layer]) -> np.ndarray:
         """``act(W_k ... act(W_0 x + b_0) ... + b_k)`` (a new array; ``x`` itself for no layer)."""
         h = x
-        for wt, b in layers:
+        for wt, b, _ in layers:
             h = h @ wt
             h += b
             self._activation(h, np.empty_like(h))
         return h
 
-    def _mean(self, latent: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """``mu = W_mu latent + b_mu`` (into ``out`` when given), Hardtanh-clipped when the policy has
-        a bound."""
-        mu: np.ndarray = latent @ self._mu_wt if out is None else np.dot(latent, self._mu_wt, out=out)
+    def _mean(self, latent: np.ndarray) -> np.ndarray:
+        """``mu = W_mu latent + b_mu`` (a new array), Hardtanh-clipped when the policy has a bound."""
+        mu: np.ndarray = latent @ self._mu_wt
         mu += self._mu_b
+        return self._hardtanh(mu)
+
+    def _hardtanh(self, mu: np.ndarray) -> np.ndarray:
+        """``mu`` clipped in place to the policy's bound on the mean, when it has one (SAC's
+        ``clip_mean``); ``mu`` itself."""
         if self._clip_val is not None:
-            # Hardtanh; two ufuncs are much cheaper than np.clip's Python-level wrapper, and array
-            # operands cheaper than a scalar numpy converts at every call.
+            # two ufuncs are much cheaper than np.clip's Python-level wrapper, and array operands
+            # cheaper than a scalar numpy converts at every call
             if self._clip_bounds is None:
                 bound = np.full(self._action_dim, self._clip_val, dtype=np.float32)
                 self._clip_bounds = (-bound, bound)

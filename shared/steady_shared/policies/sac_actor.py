@@ -16,8 +16,9 @@ The computation is exactly SB3's, in float32 like SB3 itself:
 * rescaled to the env's bounds like ``BasePolicy.unscale_action``:
   ``low + 0.5 * (a + 1) * (high - low)``.
 
-The single-observation path (:meth:`SACActorPolicy.act`) reuses preallocated buffers so a control
-step allocates only its returned action (plus small temporaries for input checks). Loading and
+The single-observation path (:meth:`SACActorPolicy.act`, a control step) runs
+:class:`~steady_shared.policies.single_step.SingleStep`: preallocated buffers, biases folded into the
+products, ``mu`` and the noise from one product; it allocates only the returned action. Loading and
 checking the arrays, the batched forward pass, the mean and the rescaling are shared with the PPO /
 A2C policy in :mod:`steady_shared.policies.base`.
 """
@@ -42,6 +43,7 @@ from steady_shared.policies.base import (
     float32_array,
     layer_sizes,
 )
+from steady_shared.policies.single_step import SingleStep
 
 __all__ = [
     "DISTRIBUTIONS",
@@ -156,13 +158,14 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
             self._ls_wt = np.zeros((self._latent_dim, 0), dtype=np.float32)
             self._ls_b = np.zeros(0, dtype=np.float32)
         self._ls_wt.flags.writeable = False
-        self._bufs = [np.empty(n, dtype=np.float32) for n in config.net_arch]
-        self._zeros = [np.zeros(n, dtype=np.float32) for n in config.net_arch]
-        """ReLU's other operand, as arrays: a scalar costs numpy a conversion at every call."""
-        self._relu = config.activation == "relu"
-        self._scratch = [np.empty(n, dtype=np.float32) for n in config.net_arch]
-        self._mu_buf = np.empty(self._action_dim, dtype=np.float32)
-        self._noise_buf = np.empty(self._action_dim, dtype=np.float32)
+        self._step = SingleStep(
+            self._hidden,
+            self._activation,
+            config.activation == "relu",
+            self._mu,
+            latent_noise=config.distribution in ("sde_latent", "additive_sde"),
+        )
+        self._noise_buf = np.empty(self._action_dim, dtype=np.float32)  # sde_obs: obs @ theta
 
     def _expected_names(self, config: PolicyConfig) -> list[str]:
         names = [f"latent.{i}.{p}" for i in range(len(config.net_arch)) for p in ("weight", "bias")]
@@ -226,20 +229,6 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
         return self._log_std
 
     # ------------------------------------------------------------------ forward pass
-    def _latent_single(self, x: np.ndarray) -> np.ndarray:
-        h = x
-        for (wt, b), buf, scratch, zeros in zip(
-            self._hidden, self._bufs, self._scratch, self._zeros, strict=True
-        ):
-            np.dot(h, wt, out=buf)
-            buf += b
-            if self._relu:  # same-shape zeros: 0.2-0.3 us a layer cheaper than activation's 0-d zero
-                np.maximum(buf, zeros, out=buf)
-            else:
-                self._activation(buf, scratch)
-            h = buf
-        return h
-
     def _squash_rescale(self, pre_tanh: np.ndarray) -> np.ndarray:
         np.tanh(pre_tanh, out=pre_tanh)
         return self._checked(self._rescale(pre_tanh))
@@ -252,9 +241,9 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
 
     def latent(self, obs: np.ndarray) -> np.ndarray:
         """Last hidden layer of ``latent_pi`` for ``obs`` (``[obs_dim]`` -> ``[latent_dim]``, or batched)."""
-        x = self._check_obs(obs)
+        x = self._check_obs(obs, single_checked_later=True)
         if x.ndim == 1:
-            return self._latent_single(x).copy()
+            return self._step.latent(x).copy()
         return self._mlp(x, self._hidden) if self._hidden else x.copy()
 
     def mean_actions(self, latent: np.ndarray) -> np.ndarray:
@@ -275,16 +264,19 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
         of observations uses the same matrix for every row, like SB3 with a single matrix.  Returns
         a new float32 array; ValueError on a wrongly shaped or non-finite input.
         """
-        x = self._check_obs(obs)
-        theta = None if exploration_matrix is None else self._check_theta(exploration_matrix)
-        if x.ndim == 1:
-            h = self._latent_single(x)
-            mu = self._mean(h, self._mu_buf)
-            noise = (
-                None
-                if theta is None
-                else np.dot(x if self._noise_from_obs else h, theta, out=self._noise_buf)
-            )
+        x = self._check_obs(obs, single_checked_later=True)
+        if exploration_matrix is None or exploration_matrix is self._step.theta:
+            theta = exploration_matrix  # the step's matrix was checked when it entered the head
+        else:
+            theta = self._check_theta(exploration_matrix)
+        if x.ndim == 1:  # a control step: SingleStep's buffers, mu and the noise in one product
+            self._step.latent(x)
+            if theta is None or self._noise_from_obs:
+                mu = self._step.mean()
+                noise = None if theta is None else np.dot(x, theta, out=self._noise_buf)
+            else:
+                mu, noise = self._step.mean_and_noise(theta)
+            self._hardtanh(mu)
         else:
             h = self._mlp(x, self._hidden)
             mu = self._mean(h)
@@ -307,8 +299,8 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
         """
         if self.distribution != "squashed_gaussian":
             raise ValueError(f"mean_std needs the squashed_gaussian distribution, not {self.distribution}.")
-        x = self._check_obs(obs)
-        h = self._latent_single(x).copy() if x.ndim == 1 else self._mlp(x, self._hidden)
+        x = self._check_obs(obs, single_checked_later=True)
+        h = self._step.latent(x).copy() if x.ndim == 1 else self._mlp(x, self._hidden)
         mu = self._mean(h)
         log_std = h @ self._ls_wt
         log_std += self._ls_b
