@@ -22,7 +22,8 @@ observation itself for an empty net; float32 like SB3):
 * env action (what ``predict`` returns and ``collect_rollouts`` steps the env with):
   ``clip(a, low, high)``, or ``low + 0.5 (a + 1)(high - low)`` when squashed.
 
-``ortho_init`` only changes initial weights, so it does not appear here. Loading and checking the
+``ortho_init`` only changes initial weights, so it does not appear here. One observation at a time
+(a rollout step) goes through :mod:`steady_shared.policies.single_step`. Loading and checking the
 arrays, the MLP forward pass and the rescaling are shared with the SAC actor in
 :mod:`steady_shared.policies.base`.
 """
@@ -45,6 +46,7 @@ from steady_shared.policies.base import (
     check_shape,
     layer_sizes,
 )
+from steady_shared.policies.single_step import SingleStep
 
 __all__ = ["ActorCriticConfig", "ActorCriticPolicy", "split_net_arch"]
 
@@ -134,6 +136,9 @@ class ActorCriticPolicy(NumpyPolicy[ActorCriticConfig]):
         super().__init__(arrays, config, action_low, action_high)
         self._pi = self._layers("pi", len(config.pi_arch))
         self._vf = self._layers("vf", len(config.vf_arch))
+        self._step = SingleStep(
+            self._pi, self._activation, config.activation == "relu", self._mu, latent_noise=config.use_sde
+        )
         self._v_wt = np.ascontiguousarray(self._arrays["value.weight"].T)
         self._v_wt.flags.writeable = False
 
@@ -209,9 +214,13 @@ class ActorCriticPolicy(NumpyPolicy[ActorCriticConfig]):
 
     def mean_action(self, obs: np.ndarray) -> np.ndarray:
         """The distribution's mode in policy space: ``mu``, or ``tanh(mu)`` when squashed."""
-        x, single = self._obs(obs)
+        x = self._check_obs(obs, single_checked_later=True)
+        if x.ndim == 1:  # a control step (an evaluation episode's): SingleStep's products
+            self._step.latent(x)
+            mu = self._step.mean()
+            return np.tanh(mu) if self._config.squash_output else mu.copy()
         mu = self._mean(self._mlp(x, self._pi))
-        return self._out(np.tanh(mu) if self._config.squash_output else mu, single)
+        return np.tanh(mu) if self._config.squash_output else mu
 
     def predict_deterministic(self, obs: np.ndarray) -> np.ndarray:
         """SB3's ``predict(obs, deterministic=True)``: :meth:`env_action` of :meth:`mean_action`."""
@@ -232,13 +241,21 @@ class ActorCriticPolicy(NumpyPolicy[ActorCriticConfig]):
     def sde_action(self, obs: np.ndarray, exploration_matrix: np.ndarray) -> np.ndarray:
         """gSDE sample ``mu + h_pi @ theta`` (``tanh`` of it when squashed), what the rollout stores."""
         self._require_sde("sde_action")
-        x, single = self._obs(obs)
-        theta = self._check_theta(exploration_matrix)
-        if not all_finite(theta):
-            raise ValueError("exploration matrix contains NaN or inf.")
-        latent = self._mlp(x, self._pi)
-        action = self._mean(latent) + latent @ theta
-        return self._out(np.tanh(action) if self._config.squash_output else action, single)
+        x = self._check_obs(obs, single_checked_later=True)
+        if exploration_matrix is self._step.theta:
+            theta = exploration_matrix  # the step's matrix was checked when it entered the head
+        else:
+            theta = self._check_theta(exploration_matrix)
+            if not all_finite(theta):
+                raise ValueError("exploration matrix contains NaN or inf.")
+        if x.ndim == 1:  # a rollout step: SingleStep's products, mu and the noise from one
+            self._step.latent(x)
+            mu, noise = self._step.mean_and_noise(theta)
+            action = np.add(mu, noise)
+        else:
+            latent = self._mlp(x, self._pi)
+            action = self._mean(latent) + latent @ theta
+        return np.tanh(action, out=action) if self._config.squash_output else action
 
     def gaussian_action(self, obs: np.ndarray, eps: np.ndarray) -> np.ndarray:
         """Unstructured sample ``mu + std * eps`` for standard-normal ``eps`` shaped like the actions."""

@@ -1,5 +1,6 @@
-"""The SAC actor's forward pass for one observation, the robot's control step: preallocated
-buffers, biases folded into the matrix products, and ``mu`` and the gSDE noise in one product.
+"""A numpy policy's actor network for one observation, the robot's control step (SAC's actor, and
+the ``pi`` net of PPO / A2C): preallocated buffers, biases folded into the matrix products, and
+``mu`` and the gSDE noise in one product.
 
 An actor evaluates its policy once per control step on a single observation, so the cost is numpy's
 per-call overhead (0.5-1 us a call) more than arithmetic: of [400, 300] (HalfCheetah's dims) the
@@ -44,7 +45,7 @@ def _with_one(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 class SingleStep:
-    """One observation through the hidden layers and the head of a SAC actor.
+    """One observation through the hidden layers and the mean head of a policy.
 
     ``layers`` are the hidden layers (none: the latent is the observation itself);
     ``activation(x, scratch)`` works in place (``relu`` picks a cheaper ReLU); ``mean`` is the head

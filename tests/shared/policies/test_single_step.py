@@ -1,6 +1,7 @@
-"""The SAC actor's single-observation path (SingleStep: biases folded into the products, mu and the
-noise from one product, the exploration matrix kept between calls) against its batched path, which
-computes every product apart; and the rule for when a matrix is reused."""
+"""The policies' single-observation path (SingleStep: biases folded into the products, mu and the
+noise from one product, the exploration matrix kept between calls) against their batched path, which
+computes every product apart, for SAC's actor and PPO / A2C's actor-critic; and the rule for when a
+matrix is reused."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import itertools
 
 import numpy as np
 import pytest
+from steady_shared.policies.actor_critic import ActorCriticConfig, ActorCriticPolicy
 from steady_shared.policies.sac_actor import (
     DISTRIBUTIONS,
     SUPPORTED_ACTIVATIONS,
@@ -169,3 +171,71 @@ def test_a_finite_observation_too_large_for_the_first_layer_is_named_as_such() -
     expected = r"observation overflows the policy's first layer \(largest magnitude 3e\+38\)"
     with np.errstate(over="ignore", invalid="ignore"), pytest.raises(ValueError, match=expected):
         policy.act(obs, policy.new_noise(0).resample())
+
+
+def make_actor_critic(
+    pi_arch: list[int], activation: str, *, use_sde: bool, squash: bool
+) -> ActorCriticPolicy:
+    rng = np.random.default_rng(len(pi_arch) + 10 * SUPPORTED_ACTIVATIONS.index(activation))
+    arrays: dict[str, np.ndarray] = {}
+    in_dim = OBS_DIM
+    for i, out_dim in enumerate(pi_arch):
+        arrays[f"pi.{i}.weight"] = rng.standard_normal((out_dim, in_dim)).astype(np.float32)
+        arrays[f"pi.{i}.bias"] = rng.standard_normal(out_dim).astype(np.float32)
+        in_dim = out_dim
+    arrays["vf.0.weight"] = rng.standard_normal((4, OBS_DIM)).astype(np.float32)
+    arrays["vf.0.bias"] = rng.standard_normal(4).astype(np.float32)
+    arrays["mu.weight"] = rng.standard_normal((ACTION_DIM, in_dim)).astype(np.float32)
+    arrays["mu.bias"] = rng.standard_normal(ACTION_DIM).astype(np.float32)
+    arrays["value.weight"] = rng.standard_normal((1, 4)).astype(np.float32)
+    arrays["value.bias"] = rng.standard_normal(1).astype(np.float32)
+    arrays["log_std"] = np.full((in_dim, ACTION_DIM) if use_sde else ACTION_DIM, -1.0, dtype=np.float32)
+    config = ActorCriticConfig(activation, pi_arch, [4], use_sde=use_sde, squash_output=squash)
+    low = np.array([-2.0, 0.0, -1.0], dtype=np.float32)
+    high = np.array([1.0, 3.0, 1.0], dtype=np.float32)
+    return ActorCriticPolicy.from_arrays(arrays, config, low, high)
+
+
+@pytest.mark.parametrize(
+    ("pi_arch", "activation", "squash"),
+    list(itertools.product(ARCHS, SUPPORTED_ACTIVATIONS, [False, True])),
+)
+def test_actor_critic_one_observation_matches_the_batched_products(
+    pi_arch: list[int], activation: str, squash: bool
+) -> None:
+    policy = make_actor_critic(pi_arch, activation, use_sde=True, squash=squash)
+    rng = np.random.default_rng(5)
+    batch = (3.0 * rng.standard_normal((16, OBS_DIM))).astype(np.float32)
+    noise = policy.new_noise(2)
+    for theta in (noise.resample(), noise.resample()):
+        expected = policy.sde_action(batch, theta)
+        for i, obs in enumerate(batch):
+            assert_f32_close(
+                policy.sde_action(obs, theta), expected[i], scale=float(np.abs(expected).max()) + 1.0
+            )
+    means = policy.mean_action(batch)
+    for i, obs in enumerate(batch):
+        single = policy.mean_action(obs)
+        assert_f32_close(single, means[i], scale=float(np.abs(means).max()) + 1.0)
+        assert not np.shares_memory(single, policy.mean_action(batch[0]))  # not a reused buffer
+
+
+def test_actor_critic_refuses_a_bad_matrix_or_observation_after_a_good_one_was_reused() -> None:
+    policy = make_actor_critic([9, 6], "tanh", use_sde=True, squash=False)
+    obs = np.ones(OBS_DIM, dtype=np.float32)
+    theta = policy.new_noise(0).resample()
+    first = policy.sde_action(obs, theta)
+    np.testing.assert_array_equal(policy.sde_action(obs, theta), first)
+    bad = np.full((6, ACTION_DIM), np.inf, dtype=np.float32)
+    bad.flags.writeable = False
+    with pytest.raises(ValueError, match="exploration matrix contains NaN or inf"):
+        policy.sde_action(obs, bad)
+    nan_obs = obs.copy()
+    nan_obs[2] = np.nan
+    with np.errstate(invalid="ignore"), pytest.raises(ValueError, match="observation contains NaN or inf"):
+        policy.sde_action(nan_obs, theta)
+    with np.errstate(invalid="ignore"), pytest.raises(ValueError, match="observation contains NaN or inf"):
+        policy.mean_action(nan_obs)
+    np.testing.assert_array_equal(policy.sde_action(obs, theta), first)
+    gaussian = make_actor_critic([9, 6], "tanh", use_sde=False, squash=False)
+    assert_f32_close(gaussian.mean_action(obs), gaussian.mean_action(obs[None, :])[0], scale=3.0)
