@@ -287,6 +287,15 @@ def read_progress(run_dir: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
+def no_sb3_log_folder(model: Any) -> None:
+    """Give an SB3 model a logger that records and writes nothing, as its default does at verbose=0,
+    but without the empty /tmp/SB3-<time> folder that default (``configure(None)``) makes at every
+    ``learn()``."""
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+
+
 def machine_line() -> str:
     """CPU count, model name and load average, for the record."""
     model = ""

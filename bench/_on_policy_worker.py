@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _common import no_sb3_log_folder
 from _zoo import make_env
 from _zoo_on_policy import normalize_kwargs, sb3_kwargs
 
@@ -39,6 +40,7 @@ def train(args: argparse.Namespace) -> None:
     model = _algo_class(args.algo)(
         "MlpPolicy", venv, seed=args.seed, device="cpu", verbose=0, **sb3_kwargs(entry)
     )
+    no_sb3_log_folder(model)
     model.learn(total_timesteps=int(entry["n_timesteps"]))
     wall = time.perf_counter() - started
     model.save(args.model)

@@ -44,6 +44,7 @@ from _common import (
     free_port,
     learner_argv,
     machine_line,
+    no_sb3_log_folder,
     spawn,
     stamp,
     write_json,
@@ -58,13 +59,12 @@ def worker_baseline(args: argparse.Namespace) -> None:
     import numpy as np
     import torch
     from stable_baselines3 import SAC
-    from stable_baselines3.common.logger import configure
 
     torch.set_num_threads(1)
     kwargs = sb3_kwargs(load_entry(args.env))
     env = make_env(args.env)
     model = SAC("MlpPolicy", env, seed=0, device="cpu", verbose=0, **kwargs)
-    model.set_logger(configure(None, [""]))
+    no_sb3_log_folder(model)
     buffer = model.replay_buffer
     assert buffer is not None
     rng = np.random.default_rng(0)

@@ -63,6 +63,7 @@ from _common import (
     free_port,
     learner_argv,
     machine_line,
+    no_sb3_log_folder,
     read_json,
     run_json_script,
     spawn,
@@ -160,6 +161,7 @@ def worker_sb3(args: argparse.Namespace) -> None:
     model = sb3_class(args.algo)(
         "MlpPolicy", env, seed=args.seed, device="cpu", verbose=0, **sb3_kwargs(entry, env)
     )
+    no_sb3_log_folder(model)
     model.learn(total_timesteps=int(entry["n_timesteps"]))
     wall = time.perf_counter() - started
     model.save(args.model)
@@ -226,6 +228,7 @@ def worker_calibrate(args: argparse.Namespace) -> None:
     kwargs = sb3_kwargs({k: v for k, v in entry.items() if k not in ("use_sde", "lr_sde")}, env)
     kwargs["learning_starts"] = 1000
     model = sb3_class(args.algo)("MlpPolicy", env, seed=0, device="cpu", verbose=0, **kwargs)
+    no_sb3_log_folder(model)
     model.learn(total_timesteps=1000)  # fills the buffer with 1000 random steps (no update yet)
     batch = int(kwargs.get("batch_size", 256))
     model.train(gradient_steps=16, batch_size=batch)

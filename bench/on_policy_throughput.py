@@ -57,9 +57,9 @@ def main(argv: list[str] | None = None) -> None:
     runner = Runner(out, nice=args.nice, episodes=args.eval_episodes, timeout_s=args.job_timeout_s)
     print(f"machine: {machine_line()}", flush=True)
     seed = int(args.seeds.split(",")[0])
-    jobs = [
-        Job(args.algo, args.env, system, seed, args.workers, args.budget) for system in ("sb3-subproc", "sb3")
-    ]
+    # the smoke run leaves out DummyVecEnv (on_policy_parity's smoke runs it; the same worker code)
+    references = ("sb3-subproc",) if args.smoke else ("sb3-subproc", "sb3")
+    jobs = [Job(args.algo, args.env, system, seed, args.workers, args.budget) for system in references]
     jobs += [
         Job(
             args.algo,

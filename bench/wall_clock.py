@@ -44,6 +44,7 @@ from _common import (
     free_port,
     learner_argv,
     machine_line,
+    no_sb3_log_folder,
     read_json,
     spawn,
     stamp,
@@ -65,6 +66,7 @@ def worker_sb3(args: argparse.Namespace) -> None:
     torch.set_num_threads(1)
     env = make(ENV_ID, args.hz)
     model = SAC("MlpPolicy", env, seed=args.seed, device="cpu", verbose=0, **sb3_kwargs(load_entry(ENV_ID)))
+    no_sb3_log_folder(model)
     started = time.perf_counter()
     model.learn(total_timesteps=args.episodes * EPISODE_STEPS)
     done = time.perf_counter()

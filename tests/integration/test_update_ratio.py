@@ -17,7 +17,7 @@ from tests.waiting import wait_until
 
 from .conftest import Processes, read_json, wait_exit
 
-BUDGET = 600
+BUDGET = 500  # not a multiple of 200: every actor ends in a cut episode
 LEARNING_STARTS = 100  # conftest.TINY
 LEAD = 128  # the default max_lead_steps
 
