@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from steady_learner.intake.inbox import Handed, Inbox
 from steady_learner.intake.ingest import Admission, Ingest
 from steady_learner.intake.wal import WriteAheadLog
@@ -327,4 +328,38 @@ def test_the_inbox_takes_no_batch_while_the_main_thread_reads_a_spill_back(tmp_p
     assert len(transitions.items) < 3
     assert inbox.ingest.counters["learner/spilled_batches"] >= 2
     stop.set()
+    wal.close()
+
+
+def test_the_inbox_polls_fast_while_messages_come_and_slowly_once_quiet(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """0.5 ms sleeps while a message came within 50 ms, 5 ms sleeps after (an idle learner wakes 200
+    times a second, not 2,000); the first message after a quiet spell brings the fast polls back."""
+    import steady_learner.intake.inbox as inbox_module
+
+    inbox, accepted, _, wal, stop = make(tmp_path, queue_size=16)
+    clock = [1000.0]
+    sleeps: list[float] = []
+    transitions = FakeChannel()
+
+    def fake_sleep(seconds: float) -> None:
+        sleeps.append(seconds)
+        clock[0] += seconds
+        if len(sleeps) == 130:  # a batch arrives in the quiet spell
+            transitions.items.append(FakeSample(KEYS.transitions("a0"), batch(0)))
+        if len(sleeps) >= 150:
+            stop.set()
+
+    monkeypatch.setattr(inbox_module.time, "monotonic", lambda: clock[0])
+    monkeypatch.setattr(inbox_module.time, "sleep", fake_sleep)
+    inbox.query_handler("hello")(FakeQuery(hello()))
+    inbox.run(transitions, FakeChannel(), FakeChannel())  # the hello makes the first pass busy
+
+    fast, quiet = inbox_module.POLL_S, inbox_module.QUIET_POLL_S
+    n_fast = round(inbox_module.QUIET_AFTER_S / fast)  # 100: 50 ms of fast polls after the message
+    assert sleeps[:n_fast] == [fast] * n_fast
+    assert set(sleeps[n_fast + 1 : 130]) == {quiet}  # (+ 1: the float sum of the sleeps may round)
+    assert sleeps[130:150] == [fast] * 20  # the batch in the quiet spell brought them back
+    assert accepted.qsize() == 1
     wal.close()

@@ -11,9 +11,13 @@ keeps answering queries; once the main thread reads the spill back, the inbox ta
 is read (`_takes_batches`). Anything unexpected while handling one message is logged (rate-limited), counted
 ``learner/internal_errors``, and the loop goes on.
 
-It polls the channels (sleeping 0.5 ms when all are empty) rather than taking a Python callback per
-sample: a callback makes Zenoh's thread take the GIL for every sample, which cost the training thread
-more (learner overhead ratio 0.852 vs 0.931 with two 200 Hz actors, A/B, docs/benchmarks.md).
+It polls the channels rather than taking a Python callback per sample: a callback makes Zenoh's
+thread take the GIL for every sample, which cost the training thread more (learner overhead ratio
+0.852 vs 0.931 with two 200 Hz actors, A/B, docs/benchmarks.md). Between passes that found nothing
+it sleeps 0.5 ms while messages keep coming, and 5 ms once nothing came for 50 ms: a learner that
+waits for robots, or whose robots send a batch a second, then wakes 200 times a second instead of
+2,000 (an idle learner used 7.5 % of a core in this thread alone, and every wake-up takes the GIL
+from training). A message that arrives in a quiet spell waits at most those 5 ms.
 """
 
 from __future__ import annotations
@@ -40,6 +44,11 @@ log = logging.getLogger(__name__)
 BATCHES_PER_PASS = 256
 REPORTS_PER_PASS = 64
 HANDOVER_WAIT_S = 0.05
+POLL_S = 0.0005
+"""Sleep after a pass that found nothing, while messages came within the last `QUIET_AFTER_S`."""
+QUIET_AFTER_S = 0.05
+QUIET_POLL_S = 0.005
+"""Sleep after a pass that found nothing once nothing came for `QUIET_AFTER_S` (see the docstring)."""
 
 Handed = tuple[TransitionBatch, int]
 """A stored batch and the write-ahead log position just after its record."""
@@ -141,14 +150,18 @@ class Inbox:
     # -- the loop --------------------------------------------------------------------------------
     def run(self, transitions: Any, reports: Any, commands: Any) -> None:
         """Until stopped: queries, payloads, log flush, acks, hand-over (see the module docstring)."""
+        last_busy = time.monotonic()
         while not self._stop.is_set():
             try:
                 busy = self._pass(transitions, reports, commands)
             except Exception as error:  # outside any one message (a channel, the hand-over): go on
                 self._internal_error("an inbox pass", error)
                 busy = False
-            if not busy:
-                time.sleep(0.0005)
+            now = time.monotonic()
+            if busy:
+                last_busy = now
+            else:
+                time.sleep(POLL_S if now - last_busy < QUIET_AFTER_S else QUIET_POLL_S)
 
     def _pass(self, transitions: Any, reports: Any, commands: Any) -> bool:
         busy = self.answer_queries()
