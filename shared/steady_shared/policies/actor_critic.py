@@ -242,12 +242,7 @@ class ActorCriticPolicy(NumpyPolicy[ActorCriticConfig]):
         """gSDE sample ``mu + h_pi @ theta`` (``tanh`` of it when squashed), what the rollout stores."""
         self._require_sde("sde_action")
         x = self._check_obs(obs, single_checked_later=True)
-        if exploration_matrix is self._step.theta:
-            theta = exploration_matrix  # the step's matrix was checked when it entered the head
-        else:
-            theta = self._check_theta(exploration_matrix)
-            if not all_finite(theta):
-                raise ValueError("exploration matrix contains NaN or inf.")
+        theta = self._check_theta(exploration_matrix, finite=True)
         if x.ndim == 1:  # a rollout step: SingleStep's products, mu and the noise from one
             self._step.latent(x)
             mu, noise = self._step.mean_and_noise(theta)

@@ -16,12 +16,15 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import fields
-from typing import Any, ClassVar, Generic, NamedTuple, Protocol, Self, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Generic, NamedTuple, Protocol, Self, TypeVar
 
 import numpy as np
 
 from steady_shared.exploration.gsde import GSDENoise, sde_std
 from steady_shared.finite import all_finite
+
+if TYPE_CHECKING:
+    from steady_shared.policies.single_step import SingleStep
 
 __all__ = [
     "SUPPORTED_ACTIVATIONS",
@@ -260,6 +263,8 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
 
     _noise_dim: int
     _log_std: np.ndarray
+    _step: SingleStep
+    """The control step for one observation (each subclass builds it from its actor network)."""
 
     def __init__(
         self,
@@ -484,16 +489,21 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
             raise ValueError(OBS_NOT_FINITE)
         return x
 
-    def _check_theta(self, exploration_matrix: np.ndarray) -> np.ndarray:
+    def _check_theta(self, exploration_matrix: np.ndarray, *, finite: bool = False) -> np.ndarray:
         """The exploration matrix as float32 ``[noise_dim, action_dim]``; ValueError if shaped otherwise
-        or the policy has no gSDE."""
+        (or, with ``finite``, not finite) or the policy has no gSDE. The matrix held by the single
+        step's head passed these checks when it entered, so it is returned as it is."""
         self._require_sde("an exploration matrix")
+        if exploration_matrix is self._step.theta:
+            return exploration_matrix
         theta = np.asarray(exploration_matrix, dtype=np.float32)
         if theta.shape != (self._noise_dim, self._action_dim):
             raise ValueError(
                 f"exploration matrix has shape {theta.shape}, "
                 f"expected ({self._noise_dim}, {self._action_dim})."
             )
+        if finite and not all_finite(theta):
+            raise ValueError("exploration matrix contains NaN or inf.")
         return theta
 
     def _mlp(self, x: np.ndarray, layers: Sequence[Layer]) -> np.ndarray:

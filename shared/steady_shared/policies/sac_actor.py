@@ -265,10 +265,7 @@ class SACActorPolicy(NumpyPolicy[PolicyConfig]):
         a new float32 array; ValueError on a wrongly shaped or non-finite input.
         """
         x = self._check_obs(obs, single_checked_later=True)
-        if exploration_matrix is None or exploration_matrix is self._step.theta:
-            theta = exploration_matrix  # the step's matrix was checked when it entered the head
-        else:
-            theta = self._check_theta(exploration_matrix)
+        theta = None if exploration_matrix is None else self._check_theta(exploration_matrix)
         if x.ndim == 1:  # a control step: SingleStep's buffers, mu and the noise in one product
             self._step.latent(x)
             if theta is None or self._noise_from_obs:

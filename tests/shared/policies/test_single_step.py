@@ -21,21 +21,34 @@ from tests.float32 import assert_f32_close
 
 OBS_DIM, ACTION_DIM = 5, 3
 ARCHS: list[list[int]] = [[], [7], [9, 6], [8, 6, 4]]
+LOW = np.array([-2.0, 0.0, -1.0], dtype=np.float32)
+HIGH = np.array([1.0, 3.0, 1.0], dtype=np.float32)
+
+
+def linear(rng: np.random.Generator, name: str, out_dim: int, in_dim: int) -> dict[str, np.ndarray]:
+    """Random torch-layout ``name.weight`` ``[out, in]`` and ``name.bias`` ``[out]``."""
+    return {
+        f"{name}.weight": rng.standard_normal((out_dim, in_dim)).astype(np.float32),
+        f"{name}.bias": rng.standard_normal(out_dim).astype(np.float32),
+    }
+
+
+def hidden(rng: np.random.Generator, prefix: str, arch: list[int]) -> tuple[dict[str, np.ndarray], int]:
+    """The hidden layers ``prefix.{i}`` from the observation, and the size of the last one."""
+    arrays: dict[str, np.ndarray] = {}
+    in_dim = OBS_DIM
+    for i, out_dim in enumerate(arch):
+        arrays |= linear(rng, f"{prefix}.{i}", out_dim, in_dim)
+        in_dim = out_dim
+    return arrays, in_dim
 
 
 def make_policy(net_arch: list[int], activation: str, distribution: str, clip_mean: float) -> SACActorPolicy:
     rng = np.random.default_rng(len(net_arch) * 100 + SUPPORTED_ACTIVATIONS.index(activation))
-    arrays: dict[str, np.ndarray] = {}
-    in_dim = OBS_DIM
-    for i, out_dim in enumerate(net_arch):
-        arrays[f"latent.{i}.weight"] = rng.standard_normal((out_dim, in_dim)).astype(np.float32)
-        arrays[f"latent.{i}.bias"] = rng.standard_normal(out_dim).astype(np.float32)
-        in_dim = out_dim
-    arrays["mu.weight"] = rng.standard_normal((ACTION_DIM, in_dim)).astype(np.float32)
-    arrays["mu.bias"] = rng.standard_normal(ACTION_DIM).astype(np.float32)
+    arrays, in_dim = hidden(rng, "latent", net_arch)
+    arrays |= linear(rng, "mu", ACTION_DIM, in_dim)
     if distribution == "squashed_gaussian":
-        arrays["log_std.weight"] = rng.standard_normal((ACTION_DIM, in_dim)).astype(np.float32)
-        arrays["log_std.bias"] = rng.standard_normal(ACTION_DIM).astype(np.float32)
+        arrays |= linear(rng, "log_std", ACTION_DIM, in_dim)
     elif distribution != "deterministic":
         rows = OBS_DIM if distribution == "sde_obs" else in_dim
         arrays["log_std"] = np.full((rows, ACTION_DIM), -0.5, dtype=np.float32)
@@ -47,9 +60,7 @@ def make_policy(net_arch: list[int], activation: str, distribution: str, clip_me
         net_arch=net_arch,
         distribution=distribution,
     )
-    low = np.array([-2.0, 0.0, -1.0], dtype=np.float32)
-    high = np.array([1.0, 3.0, 1.0], dtype=np.float32)
-    return SACActorPolicy.from_arrays(arrays, config, low, high)
+    return SACActorPolicy.from_arrays(arrays, config, LOW, HIGH)
 
 
 @pytest.mark.parametrize(
@@ -177,23 +188,13 @@ def make_actor_critic(
     pi_arch: list[int], activation: str, *, use_sde: bool, squash: bool
 ) -> ActorCriticPolicy:
     rng = np.random.default_rng(len(pi_arch) + 10 * SUPPORTED_ACTIVATIONS.index(activation))
-    arrays: dict[str, np.ndarray] = {}
-    in_dim = OBS_DIM
-    for i, out_dim in enumerate(pi_arch):
-        arrays[f"pi.{i}.weight"] = rng.standard_normal((out_dim, in_dim)).astype(np.float32)
-        arrays[f"pi.{i}.bias"] = rng.standard_normal(out_dim).astype(np.float32)
-        in_dim = out_dim
-    arrays["vf.0.weight"] = rng.standard_normal((4, OBS_DIM)).astype(np.float32)
-    arrays["vf.0.bias"] = rng.standard_normal(4).astype(np.float32)
-    arrays["mu.weight"] = rng.standard_normal((ACTION_DIM, in_dim)).astype(np.float32)
-    arrays["mu.bias"] = rng.standard_normal(ACTION_DIM).astype(np.float32)
-    arrays["value.weight"] = rng.standard_normal((1, 4)).astype(np.float32)
-    arrays["value.bias"] = rng.standard_normal(1).astype(np.float32)
+    arrays, in_dim = hidden(rng, "pi", pi_arch)
+    arrays |= linear(rng, "vf.0", 4, OBS_DIM)
+    arrays |= linear(rng, "mu", ACTION_DIM, in_dim)
+    arrays |= linear(rng, "value", 1, 4)
     arrays["log_std"] = np.full((in_dim, ACTION_DIM) if use_sde else ACTION_DIM, -1.0, dtype=np.float32)
     config = ActorCriticConfig(activation, pi_arch, [4], use_sde=use_sde, squash_output=squash)
-    low = np.array([-2.0, 0.0, -1.0], dtype=np.float32)
-    high = np.array([1.0, 3.0, 1.0], dtype=np.float32)
-    return ActorCriticPolicy.from_arrays(arrays, config, low, high)
+    return ActorCriticPolicy.from_arrays(arrays, config, LOW, HIGH)
 
 
 @pytest.mark.parametrize(
