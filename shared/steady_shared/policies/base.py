@@ -16,19 +16,17 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import fields
-from typing import TYPE_CHECKING, Any, ClassVar, Generic, NamedTuple, Protocol, Self, TypeVar
+from typing import Any, ClassVar, Generic, Protocol, Self, TypeVar
 
 import numpy as np
 
 from steady_shared.exploration.gsde import GSDENoise, sde_std
 from steady_shared.finite import all_finite
-
-if TYPE_CHECKING:
-    from steady_shared.policies.single_step import SingleStep
+from steady_shared.policies.layer import Layer
+from steady_shared.policies.single_step import OBS_NOT_FINITE, SingleStep
 
 __all__ = [
     "SUPPORTED_ACTIVATIONS",
-    "Layer",
     "NumpyPolicy",
     "PolicyConfigBase",
     "activate",
@@ -51,8 +49,6 @@ _ERF = np.frompyfunc(math.erf, 1, 1)
 # exp(-x) for x below this would overflow float32; SiLU is ~0 there anyway (x * e^x < 1e-33).
 _SILU_EXP_CAP = np.float32(80.0)
 _LEAKY_SLOPE = np.float32(0.01)
-OBS_NOT_FINITE = "observation contains NaN or inf."
-"""The error for an observation with a NaN or an infinity."""
 _FLOAT32 = np.dtype(np.float32)
 """numpy's float32 dtype, one object: ``x.dtype is _FLOAT32`` is the cheapest dtype test."""
 _ZERO = np.zeros((), dtype=np.float32)
@@ -207,27 +203,6 @@ class PolicyConfigBase:
 
 
 # ---------------------------------------------------------------------- the policy base
-class Layer(NamedTuple):
-    """A linear layer as the forward passes multiply it: ``folded`` is ``[[W^T], [b]]`` (``[in + 1,
-    out]``, read-only float32), ``wt`` (``W^T``, C-contiguous) and ``b`` are views of it. The batched
-    pass uses ``x @ wt + b``; the single-observation pass multiplies ``[h, 1] @ folded`` in one call
-    (:mod:`steady_shared.policies.single_step`)."""
-
-    wt: np.ndarray
-    b: np.ndarray
-    folded: np.ndarray
-
-    @classmethod
-    def of(cls, weight: np.ndarray, bias: np.ndarray) -> Layer:
-        """The layer of a torch-layout ``weight`` ``[out, in]`` and ``bias`` ``[out]``."""
-        out_dim, in_dim = weight.shape
-        folded = np.empty((in_dim + 1, out_dim), dtype=np.float32)
-        folded[:in_dim] = weight.T
-        folded[in_dim] = bias
-        folded.flags.writeable = False
-        return cls(folded[:in_dim], folded[in_dim], folded)
-
-
 class _Config(Protocol):
     @property
     def activation(self) -> str: ...

@@ -32,9 +32,12 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from steady_shared.finite import all_finite
-from steady_shared.policies.base import OBS_NOT_FINITE, Layer
+from steady_shared.policies.layer import Layer
 
-__all__ = ["SingleStep"]
+__all__ = ["OBS_NOT_FINITE", "SingleStep"]
+
+OBS_NOT_FINITE = "observation contains NaN or inf."
+"""The error for an observation with a NaN or an infinity."""
 
 
 def _with_one(n: int) -> tuple[np.ndarray, np.ndarray]:
