@@ -306,6 +306,9 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
         self._half_range = (np.float32(0.5) * self._range).astype(np.float32)
         """0.5 * (high - low), exact (a power-of-two scale): the rescale's two products in one."""
         self._ones = np.ones(action_dim, dtype=np.float32)
+        self._unit_bounds = bool((low == -1.0).all() and (high == 1.0).all())
+        """Whether the action space is [-1, 1] (what SB3 recommends): the rescale is then the
+        identity."""
         self._mu = Layer.of(mu_w, arrs["mu.bias"])
         self._mu_wt = self._mu.wt
         self._mu_b = self._mu.b
@@ -511,7 +514,10 @@ class NumpyPolicy(ABC, Generic[ConfigT]):
 
     def _rescale(self, squashed: np.ndarray) -> np.ndarray:
         """``low + 0.5 * (a + 1) * (high - low)`` for ``a`` in ``[-1, 1]`` (SB3's ``unscale_action``);
-        a new float32 array."""
+        a new float32 array. For a [-1, 1] action space that is ``a`` itself (a copy): SB3 computes
+        ``(a + 1) - 1``, which differs from ``a`` by the rounding of ``a + 1`` (at most 6e-8)."""
+        if self._unit_bounds:
+            return squashed.copy()
         # SB3's order; 0.5 * (a + 1) * range == (a + 1) * (0.5 * range) exactly (scaling by 0.5 is
         # exact), so one product less gives the same float32 action
         action: np.ndarray = np.add(squashed, self._ones)

@@ -36,12 +36,15 @@ FLAGS = list(itertools.product([False, True], [False, True], [2.0, 0.0]))  # use
 
 
 class BoxEnv(gym.Env[np.ndarray, np.ndarray]):
-    """Minimal env with a 7-D observation and 5-D actions on non-symmetric bounds."""
+    """Minimal env with a 7-D observation and 5-D actions on non-symmetric bounds (or on [-1, 1],
+    where the numpy policy skips the rescale)."""
 
-    def __init__(self) -> None:
+    def __init__(self, unit: bool = False) -> None:
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(7,), dtype=np.float32)
         low = np.array([-2.0, 0.0, -1.0, 0.5, -10.0], dtype=np.float32)
         high = np.array([1.0, 3.0, 1.0, 0.75, 5.0], dtype=np.float32)
+        if unit:
+            low, high = np.full(5, -1.0, dtype=np.float32), np.ones(5, dtype=np.float32)
         self.action_space = spaces.Box(low, high, dtype=np.float32)
 
     def reset(
@@ -55,7 +58,7 @@ class BoxEnv(gym.Env[np.ndarray, np.ndarray]):
 
 
 def make_env(name: str) -> gym.Env:
-    return gym.make("Pendulum-v1") if name == "pendulum" else BoxEnv()
+    return gym.make("Pendulum-v1") if name == "pendulum" else BoxEnv(unit=name == "unit")
 
 
 def make_model(
@@ -137,21 +140,28 @@ def set_exploration_matrix(model: SAC, theta: np.ndarray) -> None:
     actor.action_dist.exploration_matrices = torch.tensor(theta)[None]
 
 
-CASES = [
-    pytest.param(
-        "box",
-        arch,
-        act,
-        *flags,
-        id=f"box-{'x'.join(map(str, arch))}-{act}-e{flags[0]:d}f{flags[1]:d}c{flags[2]:g}",
-    )
-    for arch in ARCHS
-    for act in ACTIVATIONS
-    for flags in FLAGS
-] + [
-    pytest.param("pendulum", ARCHS[i % 3], act, *FLAGS[(i * 3) % 8], id=f"pendulum-{act}-{i}")
-    for i, act in enumerate(list(ACTIVATIONS) * 2)
-]
+CASES = (
+    [
+        pytest.param(
+            "box",
+            arch,
+            act,
+            *flags,
+            id=f"box-{'x'.join(map(str, arch))}-{act}-e{flags[0]:d}f{flags[1]:d}c{flags[2]:g}",
+        )
+        for arch in ARCHS
+        for act in ACTIVATIONS
+        for flags in FLAGS
+    ]
+    + [
+        pytest.param("pendulum", ARCHS[i % 3], act, *FLAGS[(i * 3) % 8], id=f"pendulum-{act}-{i}")
+        for i, act in enumerate(list(ACTIVATIONS) * 2)
+    ]
+    + [
+        pytest.param("unit", ARCHS[i % 3], act, *FLAGS[(i * 5) % 8], id=f"unit-{act}-{i}")
+        for i, act in enumerate(ACTIVATIONS)
+    ]
+)
 
 
 @pytest.mark.parametrize(("env_name", "arch", "activation", "use_expln", "full_std", "clip_mean"), CASES)
@@ -205,6 +215,18 @@ def test_matches_sb3(
             assert_f32_close(policy.act(o, theta), e)
         det = policy.act(obs)
         assert not np.allclose(policy.act(obs, theta), det, atol=1e-3), "noise had no effect"
+
+
+def test_a_unit_action_space_gives_the_squashed_mean_itself() -> None:
+    """On [-1, 1] the rescale is the identity: the action is tanh(mu) to the bit (SB3's (a + 1) - 1
+    is within one rounding of it, which test_matches_sb3's unit cases check)."""
+    model = make_model(BoxEnv(unit=True), [16, 16], "relu", False, True, 2.0, 5)
+    policy = numpy_policy(model, [16, 16], "relu", False, True, 2.0)
+    obs = np.random.default_rng(5).standard_normal((9, 7)).astype(np.float32)
+    squashed = np.tanh(policy.mean_actions(policy.latent(obs)))
+    np.testing.assert_array_equal(policy.deterministic_action(obs), squashed)
+    one = np.float32(1)
+    assert ((squashed + one) - one != squashed).any(), "SB3's order would round none of these"
 
 
 def test_empty_net_arch_uses_observation_as_latent() -> None:
