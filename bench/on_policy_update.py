@@ -21,6 +21,7 @@ threads as given (``--threads``, default 1 like the tests).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import tempfile
@@ -65,6 +66,10 @@ def fragment(actor: str, seq: int, version: int, n: int, rng: np.random.Generato
 def measure(algo: str, rounds: int, run_dir: Path) -> dict[str, Any]:
     params = load_params_for(algo, str(ROOT / "configs" / f"{algo}.yml"), [], env_id="Pendulum-v1")
     assert isinstance(params, PPOParams | A2CParams)
+    # the Zoo's budget ends PPO after 25 rounds; the timing wants --rounds of them (the schedules'
+    # progress is not what is timed)
+    needed = (rounds + 1) * params.n_envs * params.n_steps
+    params = dataclasses.replace(params, n_timesteps=max(params.n_timesteps, needed))
     settings = LearnerSettings(run_id="bench", run_dir=run_dir, zenoh=ZenohSettings(), algorithm=algo)
     algorithm = OnPolicyAlgorithm(settings, params, Exploration.parse("gsde"))
     algorithm.build(OBS, ACT)

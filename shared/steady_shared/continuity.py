@@ -17,9 +17,9 @@ lies in [0, 2] whatever the robot's units (:func:`mean_abs_action_diff`).
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
-from steady_shared.finite import all_finite
+import numpy as np
 
 __all__ = ["ContinuityMeter", "continuity_cost", "mean_abs_action_diff"]
 
@@ -78,48 +78,60 @@ class ContinuityMeter:
     :meth:`reset` (up to float64 rounding). A step some intervention source commanded
     (``update(action, intervened=True)``) is no action of the policy: the pairs it belongs to are
     left out, so the cost runs over consecutive pairs of policy steps only.
+
+    The arithmetic is on Python floats (float64, as the batch functions): a robot has a handful of
+    action dims, where a loop over them costs less than numpy's per-call overhead (1 us a step for
+    one dim against 8 with numpy's nine calls, 5 us at 30 dims; beyond about 60 dims numpy would be
+    cheaper).
     """
 
-    __slots__ = ("_abs_sum", "_count", "_diff", "_dim", "_has_prev", "_prev", "_range", "_sum")
+    __slots__ = ("_abs_sum", "_count", "_dim", "_prev", "_range", "_shape", "_sum")
 
     def __init__(self, low: np.ndarray, high: np.ndarray) -> None:
         lo, hi = _bounds(low, high)
         self._dim = lo.shape[0]
-        self._range = hi - lo
-        self._prev = np.empty(self._dim, dtype=np.float64)
-        self._diff = np.empty(self._dim, dtype=np.float64)  # reused every step: no allocation
+        self._shape = (self._dim,)
+        self._range: list[float] = (hi - lo).tolist()
+        self._prev: list[float] | None = None  # the last action, when it was a policy step
         self._sum = 0.0
         self._abs_sum = 0.0
         self._count = 0  # consecutive pairs of policy steps counted
-        self._has_prev = False  # whether the last step was a policy step
 
     def reset(self) -> None:
         """Forget the episode: the next action starts a new sequence."""
         self._sum = 0.0
         self._abs_sum = 0.0
         self._count = 0
-        self._has_prev = False
+        self._prev = None
 
     def update(self, action: np.ndarray, *, intervened: bool = False) -> None:
         """Account for the next action (env units, shape ``[action_dim]``); an ``intervened`` one
         only breaks the sequence."""
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (self._dim,):
-            raise ValueError(f"action must have shape ({self._dim},), got {a.shape}.")
-        if not all_finite(a):
+        if type(action) is np.ndarray and action.shape == self._shape:
+            values: list[float] = action.tolist()  # float32 and float64 alike give exact floats
+        else:
+            a = np.asarray(action, dtype=np.float64)
+            if a.shape != self._shape:
+                raise ValueError(f"action must have shape ({self._dim},), got {a.shape}.")
+            values = a.tolist()
+        # NaN and infinity reach the sum; a finite sum is proof, a non-finite one (huge finite
+        # values can overflow it) is checked value by value
+        if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):
             raise ValueError("action contains NaN or inf.")
         if intervened:
-            self._has_prev = False
+            self._prev = None
             return
-        if self._has_prev:
-            d = self._diff
-            np.subtract(a, self._prev, out=d)
-            d /= self._range
-            self._sum += float(np.dot(d, d))
-            self._abs_sum += float(np.add.reduce(np.abs(d, out=d)))  # .sum() without its Python layer
+        prev = self._prev
+        if prev is not None:
+            squares = absolutes = 0.0
+            for value, before, span in zip(values, prev, self._range, strict=True):
+                d = (value - before) / span
+                squares += d * d
+                absolutes += abs(d)
+            self._sum += squares
+            self._abs_sum += absolutes
             self._count += 1
-        self._has_prev = True
-        np.copyto(self._prev, a)
+        self._prev = values
 
     @property
     def transitions(self) -> int:

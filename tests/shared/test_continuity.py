@@ -101,6 +101,33 @@ def test_rejects_bad_input() -> None:
         meter.update(np.array([0.0, np.inf, 0.0]))
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("position", [0, 2])
+def test_the_meter_refuses_a_non_finite_action_anywhere_even_first(bad: float, position: int) -> None:
+    for before in ([], [np.zeros(3)]):  # the first action of an episode, and one with a predecessor
+        meter = ContinuityMeter(LOW, HIGH)
+        for a in before:
+            meter.update(a)
+        action = np.zeros(3, dtype=np.float32)
+        action[position] = bad
+        with pytest.raises(ValueError, match="NaN or inf"):
+            meter.update(action)
+        with pytest.raises(ValueError, match="NaN or inf"):
+            meter.update(action, intervened=True)
+        assert meter.transitions == 0  # refused: nothing counted
+
+
+def test_the_meter_takes_huge_finite_actions_and_other_sequences() -> None:
+    meter = ContinuityMeter(LOW, HIGH)
+    meter.update([1e308, -1e308, 1e308])  # their sum overflows: checked value by value, accepted
+    meter.update((0.0, 0.0, 0.0))
+    assert meter.transitions == 1 and meter.value == np.inf  # a step beyond float64, as numpy gives
+    meter.reset()
+    meter.update(np.array([0.5, 0.5, 0.5], dtype=np.float32))
+    meter.update(np.array([[0.0, 0.0, 0.0]]).reshape(3))
+    assert meter.value == pytest.approx(continuity_cost(np.array([[0.5] * 3, [0.0] * 3]), LOW, HIGH))
+
+
 def test_mean_abs_action_diff_on_normalised_actions() -> None:
     low, high = np.array([-1.0, 0.0]), np.array([1.0, 10.0])
     constant = np.tile([0.3, 4.0], (6, 1))
