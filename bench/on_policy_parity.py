@@ -62,7 +62,8 @@ class Runner:
     def run(self, job: Job) -> dict[str, Any]:
         job_dir = self.out / job.name
         path = job_dir / "result.json"
-        if path.exists():
+        if path.exists():  # said, so a rerun into the same folder does not pass old figures as new
+            print(f"[{time.strftime('%H:%M:%S')}] {job.name}: an earlier run's result, {path}", flush=True)
             return read_json(path)
         print(f"[{time.strftime('%H:%M:%S')}] start {job.name}", flush=True)
         if job.system == "steady":
