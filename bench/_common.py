@@ -267,6 +267,16 @@ def write_json(path: Path, obj: Any) -> None:
     path.write_text(json.dumps(obj, indent=2, default=str))
 
 
+def earlier_result(path: Path, name: str) -> dict[str, Any] | None:
+    """The result a job left in `path` in an earlier run into the same output folder, said aloud (a
+    rerun must not print old figures as new ones), or None when there is none."""
+    if not path.exists():
+        return None
+    print(f"[{time.strftime('%H:%M:%S')}] {name}: an earlier run's result, {path}", flush=True)
+    result: dict[str, Any] = read_json(path)
+    return result
+
+
 def append_csv(path: Path, row: dict[str, Any]) -> None:
     """Append one row (writing the header when the file is new); columns follow the first row's keys."""
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -60,6 +60,7 @@ from _common import (
     RunWatcher,
     actor_argv,
     append_csv,
+    earlier_result,
     free_port,
     learner_argv,
     machine_line,
@@ -330,8 +331,8 @@ class Parity:
     def run_job(self, job: Job) -> dict[str, Any]:
         job_dir = self.out / job.name
         result_path = job_dir / "result.json"
-        if result_path.exists():
-            return read_json(result_path)
+        if (earlier := earlier_result(result_path, job.name)) is not None:
+            return earlier
         job_dir.mkdir(parents=True, exist_ok=True)
         print(f"[{time.strftime('%H:%M:%S')}] start {job.name}", flush=True)
         result = self._sb3(job, job_dir) if job.system == "sb3" else self._steady(job, job_dir)

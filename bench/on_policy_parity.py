@@ -24,8 +24,8 @@ import _smoke as smoke
 from _common import (
     RESULTS,
     append_csv,
+    earlier_result,
     machine_line,
-    read_json,
     write_json,
 )
 from _on_policy_jobs import Job, evaluate, mean_std, sb3_job, steady_job
@@ -62,9 +62,8 @@ class Runner:
     def run(self, job: Job) -> dict[str, Any]:
         job_dir = self.out / job.name
         path = job_dir / "result.json"
-        if path.exists():  # said, so a rerun into the same folder does not pass old figures as new
-            print(f"[{time.strftime('%H:%M:%S')}] {job.name}: an earlier run's result, {path}", flush=True)
-            return read_json(path)
+        if (earlier := earlier_result(path, job.name)) is not None:
+            return earlier
         print(f"[{time.strftime('%H:%M:%S')}] start {job.name}", flush=True)
         if job.system == "steady":
             trained = steady_job(job, job_dir, nice=self.nice, timeout_s=self.timeout_s)
