@@ -144,6 +144,22 @@ def test_gsde_action_for_a_known_matrix_matches_sb3(
     _close(ours.log_prob(obs, stored), log_prob.numpy())
 
 
+def test_a_squashed_policy_on_a_unit_action_space_matches_sb3() -> None:
+    """On [-1, 1] the numpy rescale is the identity (SB3 computes (a + 1) - 1): within rounding."""
+    env = gym.make("MountainCarContinuous-v0")  # a Box action space of [-1, 1]
+    model = PPO("MlpPolicy", env, seed=3, device="cpu", use_sde=True, policy_kwargs={"squash_output": True})
+    ours = _numpy(model)
+    obs = (np.random.default_rng(3).standard_normal((BATCH, 2))).astype(np.float32)
+    torch.manual_seed(5)
+    model.policy.reset_noise(1)
+    theta = _sde(model.policy).exploration_mat.detach().numpy()
+    env_actions, _ = model.policy.predict(obs, deterministic=False)
+    stored = ours.sde_action(obs, theta)
+    np.testing.assert_array_equal(ours.env_action(stored), stored)  # nothing rescaled
+    _close(stored, env_actions)
+    _close(ours.env_action(ours.mean_action(obs)), model.policy.predict(obs, deterministic=True)[0])
+
+
 @pytest.mark.parametrize(("algo", "kwargs"), [c for c in CASES if not c[1]["use_sde"]])
 def test_gaussian_action_from_given_eps_matches_sb3(
     algo: type[PPO] | type[A2C], kwargs: dict[str, Any]
