@@ -273,8 +273,7 @@ def earlier_result(path: Path, name: str) -> dict[str, Any] | None:
     if not path.exists():
         return None
     print(f"[{time.strftime('%H:%M:%S')}] {name}: an earlier run's result, {path}", flush=True)
-    result: dict[str, Any] = read_json(path)
-    return result
+    return read_json(path)
 
 
 def append_csv(path: Path, row: dict[str, Any]) -> None:

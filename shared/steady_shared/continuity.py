@@ -85,12 +85,11 @@ class ContinuityMeter:
     cheaper).
     """
 
-    __slots__ = ("_abs_sum", "_count", "_dim", "_prev", "_range", "_shape", "_sum")
+    __slots__ = ("_abs_sum", "_count", "_prev", "_range", "_shape", "_sum")
 
     def __init__(self, low: np.ndarray, high: np.ndarray) -> None:
         lo, hi = _bounds(low, high)
-        self._dim = lo.shape[0]
-        self._shape = (self._dim,)
+        self._shape: tuple[int] = lo.shape  # (action_dim,)
         self._range: list[float] = (hi - lo).tolist()
         self._prev: list[float] | None = None  # the last action, when it was a policy step
         self._sum = 0.0
@@ -112,7 +111,7 @@ class ContinuityMeter:
         else:
             a = np.asarray(action, dtype=np.float64)
             if a.shape != self._shape:
-                raise ValueError(f"action must have shape ({self._dim},), got {a.shape}.")
+                raise ValueError(f"action must have shape {self._shape}, got {a.shape}.")
             values = a.tolist()
         # NaN and infinity reach the sum; a finite sum is proof, a non-finite one (huge finite
         # values can overflow it) is checked value by value
@@ -143,11 +142,11 @@ class ContinuityMeter:
         """Continuity cost of the pairs seen since the last reset (0.0 before the first)."""
         if self._count < 1:
             return 0.0
-        return 100.0 * self._sum / (self._count * self._dim)
+        return 100.0 * self._sum / (self._count * len(self._range))
 
     @property
     def mean_abs_diff(self) -> float:
         """:func:`mean_abs_action_diff` of the pairs seen since the last reset (0.0 before the first)."""
         if self._count < 1:
             return 0.0
-        return 2.0 * self._abs_sum / (self._count * self._dim)
+        return 2.0 * self._abs_sum / (self._count * len(self._range))
